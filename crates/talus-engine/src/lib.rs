@@ -1,0 +1,29 @@
+//! # talus-engine
+//!
+//! The discrete-element core of Talus: spheres with stable ids, LAMMPS-exact granular
+//! contact laws (`hertz_history`, `hooke_history`, `hooke`), flat walls, gravity,
+//! velocity-Verlet integration with rotation, cell + Verlet neighbour lists with a skin,
+//! periodic ghosts, insertion and deletion between steps, and multi-threading (rayon)
+//! whose results do not depend on the thread count.
+//!
+//! The phases of one time step are listed in [`simulation`]. This crate knows nothing of
+//! files, scenario formats or command lines.
+
+#![warn(missing_docs)]
+
+pub mod contact;
+pub mod domain;
+pub mod neighbor;
+pub mod particles;
+mod shared;
+pub mod simulation;
+pub mod timers;
+pub mod vec3;
+pub mod wall;
+
+pub use contact::{ContactModel, ContactParams};
+pub use domain::{Domain, OutflowRegion};
+pub use particles::{ParticleInit, Particles};
+pub use simulation::{BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats};
+pub use timers::Timers;
+pub use wall::{Wall, WallSide};

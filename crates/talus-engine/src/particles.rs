@@ -1,0 +1,406 @@
+//! The particle store: a struct of arrays, one `Vec` per field.
+//!
+//! Slots `0..n_local` hold the particles this process integrates ("locals"); slots
+//! `n_local..len` hold ghosts: read-only copies of locals (periodic images here, and
+//! particles of other sub-domains under domain decomposition). A ghost stores the
+//! *unshifted* position of its source and, apart, the image shift it is seen at, so that a
+//! pair's separation `(x_i - x_j) - (shift_j - shift_i)` has the same bits whichever copy
+//! computes it.
+//!
+//! Every particle has a stable `id` that is never reused; array indices change whenever
+//! particles are sorted, inserted or deleted, so nothing that must survive those (contact
+//! history above all) is keyed by index.
+
+use crate::vec3::{Vec3, ZERO};
+use serde::{Deserialize, Serialize};
+
+/// Sentinel for "no index".
+pub const NONE: u32 = u32::MAX;
+
+/// A particle as handed to [`Particles::push`] and returned by [`Particles::get`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ParticleInit {
+    /// Stable identifier (unique, never reused).
+    pub id: u64,
+    /// Material type, 0-based (LAMMPS type minus one).
+    pub kind: u32,
+    /// Radius (length).
+    pub radius: f64,
+    /// Mass (mass).
+    pub mass: f64,
+    /// Position (length).
+    pub x: Vec3,
+    /// Velocity (length/time).
+    pub v: Vec3,
+    /// Angular velocity (1/time).
+    pub omega: Vec3,
+    /// Frozen particles never move and enter the effective mass as in LAMMPS `fix freeze`.
+    pub frozen: bool,
+}
+
+impl ParticleInit {
+    /// The LAMMPS mass of a sphere of this radius and density, evaluated in the order
+    /// LAMMPS `read_data` uses (`density * (4 pi / 3 * r * r * r)`), so masses agree bit for bit.
+    pub fn lammps_mass(radius: f64, density: f64) -> f64 {
+        density * (4.0 * std::f64::consts::PI / 3.0 * radius * radius * radius)
+    }
+}
+
+/// Particle arrays, field by field.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Particles {
+    /// Stable ids.
+    pub id: Vec<u64>,
+    /// Material type (0-based).
+    pub kind: Vec<u32>,
+    /// Radius.
+    pub radius: Vec<f64>,
+    /// Mass.
+    pub mass: Vec<f64>,
+    /// Position (for ghosts: the source's unshifted position).
+    pub x: Vec<Vec3>,
+    /// Velocity.
+    pub v: Vec<Vec3>,
+    /// Angular velocity.
+    pub omega: Vec<Vec3>,
+    /// Force of the last evaluation (locals only are meaningful).
+    pub force: Vec<Vec3>,
+    /// Torque of the last evaluation.
+    pub torque: Vec<Vec3>,
+    /// Frozen flag.
+    pub frozen: Vec<bool>,
+    /// Image shift a ghost is seen at (zero for locals).
+    #[serde(skip)]
+    pub shift: Vec<Vec3>,
+    /// For a ghost: the slot of its source when the source is local to this process,
+    /// [`NONE`] when it belongs to another process. For a local: its own slot.
+    #[serde(skip)]
+    pub source: Vec<u32>,
+    /// Wall contact history, `n_walls` entries per local particle.
+    pub wall_history: Vec<Vec3>,
+    /// Number of walls (stride of `wall_history`).
+    pub n_walls: usize,
+    /// Number of locals (slots `0..n_local`).
+    pub n_local: usize,
+    /// Position of each local at the last neighbour build (for the skin check).
+    #[serde(skip)]
+    pub x_at_build: Vec<Vec3>,
+    /// Row of the previous neighbour build that each local owned (for carrying contact
+    /// history); [`NONE`] for particles inserted since.
+    #[serde(skip)]
+    pub prev_row: Vec<u32>,
+    /// Dense map from id to local slot ([`NONE`] when absent).
+    #[serde(skip)]
+    pub index_of: Vec<u32>,
+}
+
+impl Particles {
+    /// An empty store for a domain with `n_walls` walls.
+    pub fn new(n_walls: usize) -> Self {
+        Particles { n_walls, ..Default::default() }
+    }
+
+    /// Number of locals.
+    pub fn len(&self) -> usize {
+        self.n_local
+    }
+
+    /// `true` when there is no local particle.
+    pub fn is_empty(&self) -> bool {
+        self.n_local == 0
+    }
+
+    /// Number of slots, ghosts included.
+    pub fn n_slots(&self) -> usize {
+        self.id.len()
+    }
+
+    /// Removes all ghosts.
+    pub fn clear_ghosts(&mut self) {
+        let n = self.n_local;
+        self.id.truncate(n);
+        self.kind.truncate(n);
+        self.radius.truncate(n);
+        self.mass.truncate(n);
+        self.x.truncate(n);
+        self.v.truncate(n);
+        self.omega.truncate(n);
+        self.force.truncate(n);
+        self.torque.truncate(n);
+        self.frozen.truncate(n);
+        self.shift.truncate(n);
+        self.source.truncate(n);
+    }
+
+    /// Appends a local particle. Ghosts must have been cleared. Returns its slot.
+    pub fn push(&mut self, p: &ParticleInit) -> usize {
+        assert_eq!(self.n_slots(), self.n_local, "push with ghosts present");
+        let slot = self.n_local;
+        self.id.push(p.id);
+        self.kind.push(p.kind);
+        self.radius.push(p.radius);
+        self.mass.push(p.mass);
+        self.x.push(p.x);
+        self.v.push(p.v);
+        self.omega.push(p.omega);
+        self.force.push(ZERO);
+        self.torque.push(ZERO);
+        self.frozen.push(p.frozen);
+        self.shift.push(ZERO);
+        self.source.push(slot as u32);
+        self.wall_history.extend(std::iter::repeat_n(ZERO, self.n_walls));
+        self.x_at_build.push(p.x);
+        self.prev_row.push(NONE);
+        self.n_local += 1;
+        let id = p.id as usize;
+        if self.index_of.len() <= id {
+            self.index_of.resize(id + 1, NONE);
+        }
+        assert_eq!(self.index_of[id], NONE, "duplicate particle id {}", p.id);
+        self.index_of[id] = slot as u32;
+        slot
+    }
+
+    /// The local particle in `slot`.
+    pub fn get(&self, slot: usize) -> ParticleInit {
+        ParticleInit {
+            id: self.id[slot],
+            kind: self.kind[slot],
+            radius: self.radius[slot],
+            mass: self.mass[slot],
+            x: self.x[slot],
+            v: self.v[slot],
+            omega: self.omega[slot],
+            frozen: self.frozen[slot],
+        }
+    }
+
+    /// Local slot of particle `id`, if present.
+    pub fn slot_of(&self, id: u64) -> Option<usize> {
+        match self.index_of.get(id as usize) {
+            Some(&s) if s != NONE => Some(s as usize),
+            _ => None,
+        }
+    }
+
+    /// The largest id present plus one (0 when empty).
+    pub fn next_free_id(&self) -> u64 {
+        self.id[..self.n_local].iter().max().map_or(0, |m| m + 1)
+    }
+
+    /// Rebuilds `index_of` from the local ids.
+    pub fn rebuild_index(&mut self) {
+        for s in self.index_of.iter_mut() {
+            *s = NONE;
+        }
+        for slot in 0..self.n_local {
+            let id = self.id[slot] as usize;
+            if self.index_of.len() <= id {
+                self.index_of.resize(id + 1, NONE);
+            }
+            self.index_of[id] = slot as u32;
+        }
+    }
+
+    /// Keeps the locals for which `keep(slot)` is true, preserving their order. Ghosts must
+    /// have been cleared. Returns the number removed.
+    pub fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) -> usize {
+        assert_eq!(self.n_slots(), self.n_local, "retain with ghosts present");
+        let n = self.n_local;
+        let w = self.n_walls;
+        let mut dst = 0;
+        for src in 0..n {
+            if !keep(src) {
+                self.index_of[self.id[src] as usize] = NONE;
+                continue;
+            }
+            if dst != src {
+                self.id[dst] = self.id[src];
+                self.kind[dst] = self.kind[src];
+                self.radius[dst] = self.radius[src];
+                self.mass[dst] = self.mass[src];
+                self.x[dst] = self.x[src];
+                self.v[dst] = self.v[src];
+                self.omega[dst] = self.omega[src];
+                self.force[dst] = self.force[src];
+                self.torque[dst] = self.torque[src];
+                self.frozen[dst] = self.frozen[src];
+                self.x_at_build[dst] = self.x_at_build[src];
+                self.prev_row[dst] = self.prev_row[src];
+                for k in 0..w {
+                    self.wall_history[dst * w + k] = self.wall_history[src * w + k];
+                }
+                self.index_of[self.id[dst] as usize] = dst as u32;
+            }
+            dst += 1;
+        }
+        self.n_local = dst;
+        self.id.truncate(dst);
+        self.kind.truncate(dst);
+        self.radius.truncate(dst);
+        self.mass.truncate(dst);
+        self.x.truncate(dst);
+        self.v.truncate(dst);
+        self.omega.truncate(dst);
+        self.force.truncate(dst);
+        self.torque.truncate(dst);
+        self.frozen.truncate(dst);
+        self.x_at_build.truncate(dst);
+        self.prev_row.truncate(dst);
+        self.wall_history.truncate(dst * w);
+        self.shift.truncate(dst);
+        self.source.truncate(dst);
+        for (s, src) in self.source.iter_mut().enumerate() {
+            *src = s as u32;
+        }
+        n - dst
+    }
+
+    /// Reorders the locals so that new slot `k` holds old slot `order[k]`. `scratch` buffers
+    /// are reused between calls. Ghosts must have been cleared.
+    pub fn permute(&mut self, order: &[u32], scratch: &mut PermuteScratch) {
+        assert_eq!(self.n_slots(), self.n_local);
+        assert_eq!(order.len(), self.n_local);
+        fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32], tmp: &mut Vec<T>) {
+            tmp.clear();
+            tmp.extend(order.iter().map(|&o| v[o as usize]));
+            std::mem::swap(v, tmp);
+        }
+        apply(&mut self.id, order, &mut scratch.u64s);
+        apply(&mut self.kind, order, &mut scratch.u32s);
+        apply(&mut self.radius, order, &mut scratch.f64s);
+        apply(&mut self.mass, order, &mut scratch.f64s);
+        apply(&mut self.x, order, &mut scratch.vecs);
+        apply(&mut self.v, order, &mut scratch.vecs);
+        apply(&mut self.omega, order, &mut scratch.vecs);
+        apply(&mut self.force, order, &mut scratch.vecs);
+        apply(&mut self.torque, order, &mut scratch.vecs);
+        apply(&mut self.x_at_build, order, &mut scratch.vecs);
+        apply(&mut self.frozen, order, &mut scratch.bools);
+        apply(&mut self.prev_row, order, &mut scratch.u32s);
+        let w = self.n_walls;
+        if w > 0 {
+            scratch.vecs.clear();
+            for &o in order {
+                let o = o as usize;
+                scratch.vecs.extend_from_slice(&self.wall_history[o * w..(o + 1) * w]);
+            }
+            std::mem::swap(&mut self.wall_history, &mut scratch.vecs);
+        }
+        for (slot, &id) in self.id.iter().enumerate() {
+            self.index_of[id as usize] = slot as u32;
+        }
+    }
+
+    /// Appends a ghost: a copy of local `src` seen at image `shift`.
+    pub fn push_ghost(&mut self, src: usize, shift: Vec3) {
+        self.id.push(self.id[src]);
+        self.kind.push(self.kind[src]);
+        self.radius.push(self.radius[src]);
+        self.mass.push(self.mass[src]);
+        self.x.push(self.x[src]);
+        self.v.push(self.v[src]);
+        self.omega.push(self.omega[src]);
+        self.force.push(ZERO);
+        self.torque.push(ZERO);
+        self.frozen.push(self.frozen[src]);
+        self.shift.push(shift);
+        self.source.push(self.source[src]);
+    }
+
+    /// Copies position, velocity and spin of every ghost from its local source (the
+    /// per-step "forward communication" of a serial run).
+    pub fn update_ghosts(&mut self) {
+        let n = self.n_local;
+        for g in n..self.n_slots() {
+            let s = self.source[g] as usize;
+            self.x[g] = self.x[s];
+            self.v[g] = self.v[s];
+            self.omega[g] = self.omega[s];
+        }
+    }
+
+    /// Reserves room for `extra` more locals.
+    pub fn reserve(&mut self, extra: usize) {
+        self.id.reserve(extra);
+        self.kind.reserve(extra);
+        self.radius.reserve(extra);
+        self.mass.reserve(extra);
+        self.x.reserve(extra);
+        self.v.reserve(extra);
+        self.omega.reserve(extra);
+        self.force.reserve(extra);
+        self.torque.reserve(extra);
+        self.frozen.reserve(extra);
+        self.shift.reserve(extra);
+        self.source.reserve(extra);
+    }
+
+    /// Restores the transient fields (`shift`, `source`, `x_at_build`, `prev_row`,
+    /// `index_of`) after deserialisation.
+    pub fn restore_transients(&mut self) {
+        let n = self.n_local;
+        self.shift = vec![ZERO; n];
+        self.source = (0..n as u32).collect();
+        self.x_at_build = self.x.clone();
+        self.prev_row = vec![NONE; n];
+        self.index_of.clear();
+        self.rebuild_index();
+    }
+}
+
+/// Reusable buffers for [`Particles::permute`].
+#[derive(Default, Debug)]
+pub struct PermuteScratch {
+    u64s: Vec<u64>,
+    u32s: Vec<u32>,
+    f64s: Vec<f64>,
+    vecs: Vec<Vec3>,
+    bools: Vec<bool>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(id: u64, x: f64) -> ParticleInit {
+        ParticleInit {
+            id,
+            kind: 0,
+            radius: 0.05,
+            mass: 1.0,
+            x: [x, 0.0, 0.0],
+            v: ZERO,
+            omega: ZERO,
+            frozen: false,
+        }
+    }
+
+    #[test]
+    fn retain_and_permute_keep_ids_and_wall_history_together() {
+        let mut ps = Particles::new(2);
+        for i in 0..5 {
+            ps.push(&p(10 + i, i as f64));
+            let s = ps.slot_of(10 + i).unwrap();
+            ps.wall_history[2 * s] = [i as f64, 0.0, 0.0];
+            ps.wall_history[2 * s + 1] = [0.0, i as f64, 0.0];
+        }
+        assert_eq!(ps.retain(|s| s != 1 && s != 3), 2);
+        assert_eq!(ps.id, vec![10, 12, 14]);
+        assert_eq!(ps.slot_of(11), None);
+        let mut scratch = PermuteScratch::default();
+        ps.permute(&[2, 0, 1], &mut scratch);
+        assert_eq!(ps.id, vec![14, 10, 12]);
+        assert_eq!(ps.x[0][0], 4.0);
+        assert_eq!(ps.wall_history[0], [4.0, 0.0, 0.0]);
+        assert_eq!(ps.wall_history[1], [0.0, 4.0, 0.0]);
+        assert_eq!(ps.wall_history[5], [0.0, 2.0, 0.0]);
+        assert_eq!(ps.slot_of(12), Some(2));
+    }
+
+    #[test]
+    fn lammps_mass_matches_the_read_data_formula() {
+        let m = ParticleInit::lammps_mass(0.05, 2.5);
+        assert!((m - 1.308996938995747e-3).abs() < 1e-18);
+    }
+}

@@ -1,0 +1,748 @@
+//! One simulation: particles, box, contact laws, and the time step.
+//!
+//! # Phases of one step ([`Simulation::step`])
+//! 1. **Initial integration** (`fix nve/sphere`): `v += dt/2 F/m`, `x += dt v`,
+//!    `w += dt/2 T/I` with `I = 0.4 m R^2`; frozen particles are skipped. The largest
+//!    displacement since the last neighbour build is measured on the way.
+//! 2. **Neighbours**: if any particle moved more than half the skin, or particles are
+//!    waiting to be inserted or deleted: wrap periodic coordinates, delete particles in
+//!    outflow regions and those asked for, insert waiting particles, sort spatially
+//!    (every `sort_every` builds), build ghosts and lists, carry histories by id.
+//!    Otherwise copy positions and velocities to the ghosts.
+//! 3. **Forces**: every pair of the half list (in parallel, each pair writes its own
+//!    state), then per particle, in parallel: the sum over its partners in id order,
+//!    gravity, the walls in order, and `F = T = 0` for frozen particles.
+//! 4. **Final integration**: `v += dt/2 F/m`, `w += dt/2 T/I`.
+//!
+//! Velocity-dependent forces therefore see half-step velocities, as in LAMMPS.
+
+use crate::contact::{effective_mass, ContactGeometry, ContactModel, ContactParams};
+use crate::domain::Domain;
+use crate::neighbor::{build_periodic_ghosts, NeighborList, PairState, CHUNK, PARTNER_BIT};
+use crate::particles::{ParticleInit, Particles, PermuteScratch};
+use crate::shared::SharedMut;
+use crate::timers::{Phase, Timers};
+use crate::vec3::{Vec3, ZERO};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Contact laws for every pair of particle types.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactTable {
+    /// Number of particle types.
+    pub n_types: usize,
+    /// `params[ti * n_types + tj]`, symmetric.
+    pub params: Vec<ContactParams>,
+}
+
+impl ContactTable {
+    /// The same law for every pair of `n_types` types.
+    pub fn uniform(n_types: usize, p: ContactParams) -> Self {
+        ContactTable { n_types, params: vec![p; n_types * n_types] }
+    }
+
+    /// Sets the law of types `a` and `b` (both orders).
+    pub fn set(&mut self, a: usize, b: usize, p: ContactParams) {
+        self.params[a * self.n_types + b] = p;
+        self.params[b * self.n_types + a] = p;
+    }
+
+    /// The law of types `a` and `b`.
+    #[inline(always)]
+    pub fn get(&self, a: u32, b: u32) -> &ContactParams {
+        &self.params[a as usize * self.n_types + b as usize]
+    }
+}
+
+/// Everything about a simulation that is not particle state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimConfig {
+    /// The box.
+    pub domain: Domain,
+    /// Contact laws between particle types.
+    pub contacts: ContactTable,
+    /// Gravitational acceleration (length/time^2).
+    pub gravity: Vec3,
+    /// Time step (time).
+    pub dt: f64,
+    /// Neighbour skin (length). LAMMPS `neighbor` distance.
+    pub skin: f64,
+    /// Sort particles spatially every this many neighbour builds (0: never). Results do
+    /// not depend on it.
+    pub sort_every: u64,
+    /// A contact overlap above this fraction of the smaller diameter is a blow-up.
+    pub max_overlap_fraction: f64,
+}
+
+impl SimConfig {
+    /// A configuration with the given box and laws and LAMMPS-like defaults.
+    pub fn new(domain: Domain, contacts: ContactTable, dt: f64, skin: f64) -> Self {
+        SimConfig {
+            domain,
+            contacts,
+            gravity: ZERO,
+            dt,
+            skin,
+            sort_every: 20,
+            max_overlap_fraction: 0.5,
+        }
+    }
+}
+
+/// Running totals of particles entering and leaving.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FlowCounters {
+    /// Particles inserted.
+    pub inserted: u64,
+    /// Mass inserted.
+    pub inserted_mass: f64,
+    /// Particles deleted by outflow regions.
+    pub outflow: u64,
+    /// Mass deleted by outflow regions.
+    pub outflow_mass: f64,
+    /// Particles deleted on request.
+    pub deleted: u64,
+}
+
+/// Diagnostics of the last force evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// Largest contact overlap divided by the smaller diameter of the pair (walls: the
+    /// particle's diameter).
+    pub max_overlap_fraction: f64,
+    /// Ids of that contact (`u64::MAX` as second id for a wall).
+    pub max_overlap_ids: (u64, u64),
+    /// A particle with a non-finite position, velocity or force, if any.
+    pub nonfinite: Option<u64>,
+    /// Number of pairs in contact.
+    pub contacts: usize,
+}
+
+/// Why a simulation is not to be continued.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BlowUp {
+    /// Step at which it was detected.
+    pub step: u64,
+    /// Particle ids involved.
+    pub ids: Vec<u64>,
+    /// What happened.
+    pub cause: String,
+}
+
+impl std::fmt::Display for BlowUp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "blow-up at step {}: {} (particle ids {:?})", self.step, self.cause, self.ids)
+    }
+}
+
+/// Particle state saved in a checkpoint (locals only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EngineState {
+    /// Step number.
+    pub step: u64,
+    /// Particles.
+    pub particles: Vec<ParticleInit>,
+    /// Force and torque of the last evaluation, per particle.
+    pub force_torque: Vec<(Vec3, Vec3)>,
+    /// Position at the last neighbour build, per particle.
+    pub x_at_build: Vec<Vec3>,
+    /// Wall histories, `n_walls` per particle.
+    pub wall_history: Vec<Vec3>,
+    /// Nonzero pair histories per particle: `(partner id, history)` for partners of higher id.
+    pub pair_history: Vec<Vec<(u64, Vec3)>>,
+    /// Flow counters.
+    pub counters: FlowCounters,
+    /// Neighbour builds so far.
+    pub builds: u64,
+}
+
+/// A running simulation.
+pub struct Simulation {
+    /// Box, laws, step parameters.
+    pub config: SimConfig,
+    /// Particle arrays.
+    pub particles: Particles,
+    /// Neighbour lists and pair states.
+    pub neighbor: NeighborList,
+    /// Steps completed.
+    pub step: u64,
+    /// Time spent per phase.
+    pub timers: Timers,
+    /// Inflow and outflow totals.
+    pub counters: FlowCounters,
+    /// Diagnostics of the last force evaluation.
+    pub stats: StepStats,
+    pending_insert: Vec<ParticleInit>,
+    pending_delete: Vec<u64>,
+    r_max: f64,
+    ready: bool,
+    restored: bool,
+    order: Vec<u32>,
+    scratch: PermuteScratch,
+    chunk_stats: Vec<StepStats>,
+}
+
+impl Simulation {
+    /// A simulation of `particles` (ids must be unique).
+    pub fn new(config: SimConfig, particles: &[ParticleInit]) -> Self {
+        let n_walls = config.domain.walls.len();
+        let skin = config.skin;
+        let mut sim = Simulation {
+            config,
+            particles: Particles::new(n_walls),
+            neighbor: NeighborList::new(skin),
+            step: 0,
+            timers: Timers::default(),
+            counters: FlowCounters::default(),
+            stats: StepStats::default(),
+            pending_insert: Vec::new(),
+            pending_delete: Vec::new(),
+            r_max: 0.0,
+            ready: false,
+            restored: false,
+            order: Vec::new(),
+            scratch: PermuteScratch::default(),
+            chunk_stats: Vec::new(),
+        };
+        sim.particles.reserve(particles.len());
+        for p in particles {
+            sim.r_max = sim.r_max.max(p.radius);
+            sim.particles.push(p);
+        }
+        sim
+    }
+
+    /// Restores a simulation saved by [`Simulation::state`]. The next step continues
+    /// bit for bit as the saved run would have.
+    pub fn from_state(config: SimConfig, state: &EngineState) -> Self {
+        let mut sim = Simulation::new(config, &state.particles);
+        let w = sim.particles.n_walls;
+        assert_eq!(state.wall_history.len(), state.particles.len() * w, "wall history size");
+        for (k, (f, t)) in state.force_torque.iter().enumerate() {
+            sim.particles.force[k] = *f;
+            sim.particles.torque[k] = *t;
+        }
+        sim.particles.x_at_build.clone_from(&state.x_at_build);
+        sim.particles.wall_history.clone_from(&state.wall_history);
+        sim.neighbor.install_history_rows(&mut sim.particles, &state.pair_history);
+        sim.neighbor.builds = state.builds;
+        sim.step = state.step;
+        sim.counters = state.counters;
+        sim.restored = true;
+        sim
+    }
+
+    /// The state to save in a checkpoint. Call between steps.
+    pub fn state(&self) -> EngineState {
+        let n = self.particles.n_local;
+        let p = &self.particles;
+        assert!(self.pending_insert.is_empty() && self.pending_delete.is_empty(), "state() with pending changes");
+        let pair_history = if self.ready {
+            self.neighbor.history_rows(n)
+        } else {
+            vec![Vec::new(); n]
+        };
+        EngineState {
+            step: self.step,
+            particles: (0..n).map(|s| p.get(s)).collect(),
+            force_torque: (0..n).map(|s| (p.force[s], p.torque[s])).collect(),
+            x_at_build: p.x_at_build[..n].to_vec(),
+            wall_history: p.wall_history.clone(),
+            pair_history,
+            counters: self.counters,
+            builds: self.neighbor.builds,
+        }
+    }
+
+    /// Simulated time `step * dt`.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.config.dt
+    }
+
+    /// Queues a particle for insertion at the next neighbour build (the next step).
+    pub fn insert(&mut self, p: ParticleInit) {
+        self.r_max = self.r_max.max(p.radius);
+        self.pending_insert.push(p);
+    }
+
+    /// Queues the deletion of particle `id` at the next neighbour build.
+    pub fn delete(&mut self, id: u64) {
+        self.pending_delete.push(id);
+    }
+
+    /// Particles waiting to be inserted.
+    pub fn pending_insertions(&self) -> &[ParticleInit] {
+        &self.pending_insert
+    }
+
+    /// Largest radius seen.
+    pub fn r_max(&self) -> f64 {
+        self.r_max
+    }
+
+    /// Builds lists and evaluates forces without touching histories (LAMMPS `setup`).
+    /// Called by the first [`Simulation::step`] if not called before.
+    pub fn setup(&mut self) {
+        let t0 = Instant::now();
+        if self.restored {
+            self.rebuild_lists_as_saved();
+            self.timers.lap(Phase::Neighbor, t0);
+            // forces were restored from the checkpoint
+            self.ready = true;
+            self.restored = false;
+            return;
+        }
+        self.rebuild();
+        let t1 = self.timers.lap(Phase::Neighbor, t0);
+        self.compute_forces(false, t1);
+        self.ready = true;
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) {
+        if !self.ready {
+            self.setup();
+        }
+        let t0 = Instant::now();
+        let moved = self.initial_integrate();
+        let t1 = self.timers.lap(Phase::Integrate, t0);
+        let half_skin = 0.5 * self.config.skin;
+        let t2 = if moved > half_skin * half_skin || !self.pending_insert.is_empty() || !self.pending_delete.is_empty() {
+            self.rebuild();
+            self.timers.lap(Phase::Neighbor, t1)
+        } else {
+            self.particles.update_ghosts();
+            self.timers.lap(Phase::Other, t1)
+        };
+        let t3 = self.compute_forces(true, t2);
+        self.final_integrate();
+        self.timers.lap(Phase::Integrate, t3);
+        self.step += 1;
+    }
+
+    /// Runs `n` steps.
+    pub fn run(&mut self, n: u64) {
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    /// The blow-up detected in the last force evaluation, if any.
+    pub fn blow_up(&self) -> Option<BlowUp> {
+        if let Some(id) = self.stats.nonfinite {
+            return Some(BlowUp {
+                step: self.step,
+                ids: vec![id],
+                cause: "non-finite position, velocity or force".into(),
+            });
+        }
+        if !(self.stats.max_overlap_fraction <= self.config.max_overlap_fraction) {
+            let (a, b) = self.stats.max_overlap_ids;
+            let ids = if b == u64::MAX { vec![a] } else { vec![a, b] };
+            return Some(BlowUp {
+                step: self.step,
+                ids,
+                cause: format!(
+                    "overlap of {:.3} diameters (limit {}){}",
+                    self.stats.max_overlap_fraction,
+                    self.config.max_overlap_fraction,
+                    if b == u64::MAX { " with a wall" } else { "" }
+                ),
+            });
+        }
+        None
+    }
+
+    /// Half-kick and drift of the locals; returns the largest squared displacement since
+    /// the last neighbour build.
+    fn initial_integrate(&mut self) -> f64 {
+        let dt = self.config.dt;
+        let dtf = 0.5 * dt;
+        let dtfrotate = dtf / 0.4;
+        let n = self.particles.n_local;
+        let p = &mut self.particles;
+        let (mass, radius, frozen, f, t) = (&p.mass, &p.radius, &p.frozen, &p.force, &p.torque);
+        let xb = &p.x_at_build;
+        p.x[..n]
+            .par_chunks_mut(CHUNK)
+            .zip(p.v[..n].par_chunks_mut(CHUNK))
+            .zip(p.omega[..n].par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, ((x, v), w))| {
+                let mut moved: f64 = 0.0;
+                for k in 0..x.len() {
+                    let i = c * CHUNK + k;
+                    if frozen[i] {
+                        continue;
+                    }
+                    let dtfm = dtf / mass[i];
+                    for a in 0..3 {
+                        v[k][a] += dtfm * f[i][a];
+                        x[k][a] += dt * v[k][a];
+                    }
+                    let dtirotate = dtfrotate / (radius[i] * radius[i] * mass[i]);
+                    for a in 0..3 {
+                        w[k][a] += dtirotate * t[i][a];
+                    }
+                    let d = [x[k][0] - xb[i][0], x[k][1] - xb[i][1], x[k][2] - xb[i][2]];
+                    moved = moved.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                }
+                moved
+            })
+            .reduce(|| 0.0, f64::max)
+    }
+
+    /// Second half-kick of the locals; flags non-finite states.
+    fn final_integrate(&mut self) {
+        let dtf = 0.5 * self.config.dt;
+        let dtfrotate = dtf / 0.4;
+        let n = self.particles.n_local;
+        let p = &mut self.particles;
+        let (mass, radius, frozen, f, t, x, id) = (&p.mass, &p.radius, &p.frozen, &p.force, &p.torque, &p.x, &p.id);
+        let bad = p.v[..n]
+            .par_chunks_mut(CHUNK)
+            .zip(p.omega[..n].par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (v, w))| {
+                let mut bad: Option<u64> = None;
+                for k in 0..v.len() {
+                    let i = c * CHUNK + k;
+                    if frozen[i] {
+                        continue;
+                    }
+                    let dtfm = dtf / mass[i];
+                    for a in 0..3 {
+                        v[k][a] += dtfm * f[i][a];
+                    }
+                    let dtirotate = dtfrotate / (radius[i] * radius[i] * mass[i]);
+                    for a in 0..3 {
+                        w[k][a] += dtirotate * t[i][a];
+                    }
+                    let s = x[i][0] + x[i][1] + x[i][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
+                    if !s.is_finite() && bad.is_none_or(|b| id[i] < b) {
+                        bad = Some(id[i]);
+                    }
+                }
+                bad
+            })
+            .reduce(|| None, |a, b| match (a, b) {
+                (Some(x), Some(y)) => Some(x.min(y)),
+                (x, None) => x,
+                (None, y) => y,
+            });
+        if bad.is_some() {
+            self.stats.nonfinite = self.stats.nonfinite.min(bad).or(bad);
+        }
+    }
+
+    /// Wraps, deletes, inserts, sorts, builds ghosts and lists.
+    fn rebuild(&mut self) {
+        if self.ready || !self.restored {
+            self.neighbor.retire_rows(&mut self.particles);
+        }
+        let p = &mut self.particles;
+        p.clear_ghosts();
+        let dom = &self.config.domain;
+        for s in 0..p.n_local {
+            dom.wrap(&mut p.x[s]);
+        }
+        // outflow regions and requested deletions
+        if !dom.outflow.is_empty() || !self.pending_delete.is_empty() {
+            self.pending_delete.sort_unstable();
+            let (mut out_n, mut out_m, mut del_n) = (0u64, 0.0f64, 0u64);
+            // mass summed in id order, so the total does not depend on the array order
+            let mut gone: Vec<(u64, f64)> = Vec::new();
+            let pending = &self.pending_delete;
+            let (xs, ids, ms) = (&p.x, &p.id, &p.mass);
+            let keep: Vec<bool> = (0..p.n_local)
+                .map(|s| {
+                    if pending.binary_search(&ids[s]).is_ok() {
+                        del_n += 1;
+                        false
+                    } else if dom.outflow.iter().any(|o| o.contains(xs[s])) {
+                        out_n += 1;
+                        gone.push((ids[s], ms[s]));
+                        false
+                    } else {
+                        true
+                    }
+                })
+                .collect();
+            if out_n + del_n > 0 {
+                p.retain(|s| keep[s]);
+                gone.sort_unstable_by_key(|g| g.0);
+                for (_, m) in gone {
+                    out_m += m;
+                }
+                self.counters.outflow += out_n;
+                self.counters.outflow_mass += out_m;
+                self.counters.deleted += del_n;
+            }
+            self.pending_delete.clear();
+        }
+        for q in self.pending_insert.drain(..) {
+            self.counters.inserted += 1;
+            self.counters.inserted_mass += q.mass;
+            p.push(&q);
+        }
+        let cutoff = 2.0 * self.r_max + self.config.skin;
+        if self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0 {
+            self.neighbor.spatial_order(p, cutoff, &mut self.order);
+            p.permute(&self.order, &mut self.scratch);
+        }
+        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
+        self.neighbor.build(p, self.r_max);
+        let n = p.n_local;
+        p.x_at_build[..n].copy_from_slice(&p.x[..n]);
+    }
+
+    /// Rebuilds ghosts and lists from the positions of the last build (restore): the
+    /// lists are then those the saved run had, and nothing in the state changes.
+    fn rebuild_lists_as_saved(&mut self) {
+        let p = &mut self.particles;
+        p.clear_ghosts();
+        let n = p.n_local;
+        let current = p.x[..n].to_vec();
+        p.x[..n].copy_from_slice(&p.x_at_build[..n]);
+        let dom = &self.config.domain;
+        let cutoff = 2.0 * self.r_max + self.config.skin;
+        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
+        self.neighbor.build(p, self.r_max);
+        self.neighbor.builds -= 1;
+        p.x[..n].copy_from_slice(&current);
+        p.update_ghosts();
+    }
+
+    /// Pair forces, the per-particle sum, gravity, walls, freezing. Returns the time at
+    /// which it finished.
+    fn compute_forces(&mut self, update: bool, t0: Instant) -> Instant {
+        let dt = self.config.dt;
+        let table = &self.config.contacts;
+        let p = &self.particles;
+        let nl = &mut self.neighbor;
+        let (owner, partner) = (&nl.owner, &nl.partner);
+        const PAIR_CHUNK: usize = 2048;
+        let nchunks = nl.pairs.len().div_ceil(PAIR_CHUNK);
+        self.chunk_stats.resize(nchunks, StepStats::default());
+        nl.pairs
+            .par_chunks_mut(PAIR_CHUNK)
+            .zip(self.chunk_stats.par_iter_mut())
+            .enumerate()
+            .for_each(|(c, (chunk, out))| {
+                let mut st = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+                for (k, ps) in chunk.iter_mut().enumerate() {
+                    let q = c * PAIR_CHUNK + k;
+                    let (i, j) = (owner[q] as usize, partner[q] as usize);
+                    if let Some(frac) = pair_force(p, table, i, j, ps, update, dt) {
+                        st.contacts += 1;
+                        let ids = (p.id[i], p.id[j]);
+                        if frac > st.max_overlap_fraction || (frac == st.max_overlap_fraction && ids < st.max_overlap_ids) || frac.is_nan() {
+                            st.max_overlap_fraction = if frac.is_nan() { f64::INFINITY } else { frac };
+                            st.max_overlap_ids = ids;
+                        }
+                    }
+                }
+                *out = st;
+            });
+        let t1 = self.timers.lap(Phase::Pair, t0);
+        // per-particle sum over partners in id order, then gravity, walls, freezing
+        let n = self.particles.n_local;
+        let p = &mut self.particles;
+        let (full_start, incidence, pairs) = (&nl.full_start, &nl.incidence, &nl.pairs);
+        let (radius, mass, frozen, x, v, omega, ids) = (&p.radius, &p.mass, &p.frozen, &p.x, &p.v, &p.omega, &p.id);
+        let walls = &self.config.domain.walls;
+        let nw = walls.len();
+        let g = self.config.gravity;
+        let wall_history = SharedMut::new(&mut p.wall_history);
+        let wall_stats: (f64, (u64, u64), Option<u64>) = p.force[..n]
+            .par_chunks_mut(CHUNK)
+            .zip(p.torque[..n].par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (fc, tc))| {
+                // SAFETY: chunk c owns the wall histories of its particles only.
+                let wh = unsafe { wall_history.range(c * CHUNK * nw, (c * CHUNK + fc.len()) * nw) };
+                let mut worst = (0.0f64, (u64::MAX, u64::MAX), None::<u64>);
+                for k in 0..fc.len() {
+                    let i = c * CHUNK + k;
+                    let mut f = ZERO;
+                    let mut tq = ZERO;
+                    let ri = radius[i];
+                    for &e in &incidence[full_start[i] as usize..full_start[i + 1] as usize] {
+                        let s = &pairs[(e & !PARTNER_BIT) as usize];
+                        if e & PARTNER_BIT != 0 {
+                            f = [f[0] - s.force[0], f[1] - s.force[1], f[2] - s.force[2]];
+                        } else {
+                            f = [f[0] + s.force[0], f[1] + s.force[1], f[2] + s.force[2]];
+                        }
+                        tq = [tq[0] - ri * s.torque[0], tq[1] - ri * s.torque[1], tq[2] - ri * s.torque[2]];
+                    }
+                    if frozen[i] {
+                        f = ZERO;
+                        tq = ZERO;
+                    } else {
+                        let m = mass[i];
+                        f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
+                        for (w, wall) in walls.iter().enumerate() {
+                            let ov = wall.apply(x[i], v[i], omega[i], ri, m, &mut wh[k * nw + w], &mut f, &mut tq, update, dt);
+                            if ov > 0.0 {
+                                let frac = ov / (2.0 * ri);
+                                if frac > worst.0 || (frac == worst.0 && ids[i] < worst.1 .0) {
+                                    worst = (frac, (ids[i], u64::MAX), worst.2);
+                                }
+                            }
+                        }
+                        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() && worst.2.is_none_or(|b| ids[i] < b) {
+                            worst.2 = Some(ids[i]);
+                        }
+                    }
+                    fc[k] = f;
+                    tc[k] = tq;
+                }
+                worst
+            })
+            .reduce(
+                || (0.0, (u64::MAX, u64::MAX), None),
+                |a, b| {
+                    let nonfinite = match (a.2, b.2) {
+                        (Some(x), Some(y)) => Some(x.min(y)),
+                        (x, None) => x,
+                        (None, y) => y,
+                    };
+                    if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) {
+                        (b.0, b.1, nonfinite)
+                    } else {
+                        (a.0, a.1, nonfinite)
+                    }
+                },
+            );
+        let mut stats = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+        for s in &self.chunk_stats {
+            stats.contacts += s.contacts;
+            if s.max_overlap_fraction > stats.max_overlap_fraction
+                || (s.max_overlap_fraction == stats.max_overlap_fraction && s.max_overlap_ids < stats.max_overlap_ids)
+            {
+                stats.max_overlap_fraction = s.max_overlap_fraction;
+                stats.max_overlap_ids = s.max_overlap_ids;
+            }
+        }
+        if wall_stats.0 > stats.max_overlap_fraction {
+            stats.max_overlap_fraction = wall_stats.0;
+            stats.max_overlap_ids = wall_stats.1;
+        }
+        stats.nonfinite = wall_stats.2;
+        self.stats = stats;
+        self.timers.lap(Phase::Walls, t1)
+    }
+
+    /// Ids of the locals in increasing order, as slots.
+    pub fn slots_by_id(&self) -> Vec<u32> {
+        let n = self.particles.n_local;
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_unstable_by_key(|&s| self.particles.id[s as usize]);
+        order
+    }
+
+    /// Hash of the bytes of ids, positions, velocities and angular velocities, in id order
+    /// (FNV-1a, 64 bit), printed as `state checksum: <hex>`.
+    pub fn checksum(&self) -> u64 {
+        let p = &self.particles;
+        let mut h = Fnv1a::new();
+        for s in self.slots_by_id() {
+            let s = s as usize;
+            h.write(&p.id[s].to_le_bytes());
+            for v in [p.x[s], p.v[s], p.omega[s]] {
+                for c in v {
+                    h.write(&c.to_le_bytes());
+                }
+            }
+        }
+        h.finish()
+    }
+
+    /// Translational and rotational kinetic energy of the mobile particles, summed in
+    /// id order.
+    pub fn kinetic_energy(&self) -> (f64, f64) {
+        let p = &self.particles;
+        let (mut kt, mut kr) = (0.0, 0.0);
+        for s in self.slots_by_id() {
+            let s = s as usize;
+            if p.frozen[s] {
+                continue;
+            }
+            let v = p.v[s];
+            let w = p.omega[s];
+            kt += p.mass[s] * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+            // LAMMPS compute erotate/sphere: sum I w^2 with I = 0.4 m r^2
+            kr += (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * p.radius[s] * p.radius[s] * p.mass[s];
+        }
+        (0.5 * kt, 0.5 * 0.4 * kr)
+    }
+}
+
+/// One pair of the half list: writes its state and returns the overlap fraction when in
+/// contact.
+#[inline(always)]
+fn pair_force(
+    p: &Particles,
+    table: &ContactTable,
+    i: usize,
+    j: usize,
+    ps: &mut PairState,
+    update: bool,
+    dt: f64,
+) -> Option<f64> {
+    // the owner has the lower id: this is the canonical separation
+    let (xi, xj, si, sj) = (p.x[i], p.x[j], p.shift[i], p.shift[j]);
+    let dx = [
+        (xi[0] - xj[0]) - (sj[0] - si[0]),
+        (xi[1] - xj[1]) - (sj[1] - si[1]),
+        (xi[2] - xj[2]) - (sj[2] - si[2]),
+    ];
+    let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+    let (radi, radj) = (p.radius[i], p.radius[j]);
+    let radsum = radi + radj;
+    if rsq >= radsum * radsum {
+        *ps = PairState::default();
+        return None;
+    }
+    let meff = effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]);
+    let g = ContactGeometry::pair(dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, meff);
+    let params = table.get(p.kind[i], p.kind[j]);
+    let polyhertz = match params.model {
+        // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
+        ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
+        _ => 1.0,
+    };
+    let (f, t) = params.force(&g, polyhertz, &mut ps.history, update, dt);
+    ps.force = f;
+    ps.torque = t;
+    Some(g.overlap / (2.0 * radi.min(radj)))
+}
+
+/// FNV-1a, 64 bit.
+pub struct Fnv1a(u64);
+
+impl Fnv1a {
+    /// A fresh hasher.
+    pub fn new() -> Self {
+        Fnv1a(0xcbf29ce484222325)
+    }
+    /// Feeds bytes.
+    pub fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x100000001b3);
+        }
+    }
+    /// The hash.
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -1,0 +1,392 @@
+//! LAMMPS interop: `read_data` files (`atom_style sphere`) and `dump custom` text.
+
+use crate::error::{FormatError, Result};
+use crate::io::read_text;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One atom of a data file (`atom_style sphere`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DataAtom {
+    /// Atom id.
+    pub id: u64,
+    /// Atom type, 1-based as in the file.
+    pub kind: u32,
+    /// Diameter (length).
+    pub diameter: f64,
+    /// Density (mass/length^3).
+    pub density: f64,
+    /// Position.
+    pub x: [f64; 3],
+    /// Image flags (zero when absent).
+    pub image: [i32; 3],
+    /// Velocity (zero when the file has no Velocities section).
+    pub v: [f64; 3],
+    /// Angular velocity.
+    pub omega: [f64; 3],
+}
+
+/// A LAMMPS data file.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LammpsData {
+    /// First line.
+    pub title: String,
+    /// Number of atom types.
+    pub n_types: usize,
+    /// Box lower corner.
+    pub lo: [f64; 3],
+    /// Box upper corner.
+    pub hi: [f64; 3],
+    /// Atoms, in file order.
+    pub atoms: Vec<DataAtom>,
+}
+
+fn num<T: std::str::FromStr>(path: &Path, line: usize, what: &str, s: Option<&str>) -> Result<T> {
+    let s = s.ok_or_else(|| FormatError::parse(path, line, format!("missing {what}")))?;
+    s.parse::<T>()
+        .map_err(|_| FormatError::parse(path, line, format!("{what}: cannot read '{s}' as a number")))
+}
+
+impl LammpsData {
+    /// Reads a data file (plain or gzip). Only what `atom_style sphere` needs is kept;
+    /// sections other than Atoms and Velocities are skipped.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = read_text(path)?;
+        Self::parse(path, &text)
+    }
+
+    /// Parses data-file text (`path` is used in messages only).
+    pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        let mut d = LammpsData::default();
+        let mut lines = text.lines().enumerate().peekable();
+        d.title = lines.next().map(|(_, l)| l.trim().to_string()).unwrap_or_default();
+        let mut n_atoms: Option<usize> = None;
+        let mut section: Option<String> = None;
+        let mut by_id: std::collections::HashMap<u64, usize> = Default::default();
+        let mut velocities_seen = 0usize;
+        let mut boxes = [false; 3];
+        for (k, raw) in lines {
+            let ln = k + 1;
+            let line = raw.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            let words: Vec<&str> = line.split_whitespace().collect();
+            let first_is_number = words[0].parse::<f64>().is_ok();
+            if !first_is_number {
+                // a section header
+                let name = words[0];
+                match name {
+                    "Atoms" | "Velocities" => {}
+                    _ => {}
+                }
+                if name == "Atoms" {
+                    if let Some(style) = raw.split('#').nth(1).map(str::trim) {
+                        if !style.is_empty() && style != "sphere" {
+                            return Err(FormatError::parse(
+                                path,
+                                ln,
+                                format!("Atoms section is atom_style '{style}'; only 'sphere' is supported"),
+                            ));
+                        }
+                    }
+                }
+                section = Some(name.to_string());
+                continue;
+            }
+            match section.as_deref() {
+                None => {
+                    // header keywords
+                    if line.ends_with("atoms") && words.len() == 2 {
+                        n_atoms = Some(num(path, ln, "number of atoms", Some(words[0]))?);
+                    } else if line.ends_with("atom types") {
+                        d.n_types = num(path, ln, "number of atom types", Some(words[0]))?;
+                    } else if words.len() == 4 && (words[2], words[3]) == ("xlo", "xhi") {
+                        d.lo[0] = num(path, ln, "xlo", Some(words[0]))?;
+                        d.hi[0] = num(path, ln, "xhi", Some(words[1]))?;
+                        boxes[0] = true;
+                    } else if words.len() == 4 && (words[2], words[3]) == ("ylo", "yhi") {
+                        d.lo[1] = num(path, ln, "ylo", Some(words[0]))?;
+                        d.hi[1] = num(path, ln, "yhi", Some(words[1]))?;
+                        boxes[1] = true;
+                    } else if words.len() == 4 && (words[2], words[3]) == ("zlo", "zhi") {
+                        d.lo[2] = num(path, ln, "zlo", Some(words[0]))?;
+                        d.hi[2] = num(path, ln, "zhi", Some(words[1]))?;
+                        boxes[2] = true;
+                    } else if line.ends_with("xy xz yz") {
+                        return Err(FormatError::parse(path, ln, "triclinic boxes (xy xz yz) are not supported"));
+                    }
+                    // other header lines (bonds, extra/...) are ignored
+                }
+                Some("Atoms") => {
+                    if words.len() != 7 && words.len() != 10 {
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!(
+                                "Atoms (sphere): expected 'id type diameter density x y z [ix iy iz]', got {} fields",
+                                words.len()
+                            ),
+                        ));
+                    }
+                    let mut a = DataAtom {
+                        id: num(path, ln, "atom id", Some(words[0]))?,
+                        kind: num(path, ln, "atom type", Some(words[1]))?,
+                        diameter: num(path, ln, "diameter", Some(words[2]))?,
+                        density: num(path, ln, "density", Some(words[3]))?,
+                        x: [
+                            num(path, ln, "x", Some(words[4]))?,
+                            num(path, ln, "y", Some(words[5]))?,
+                            num(path, ln, "z", Some(words[6]))?,
+                        ],
+                        image: [0; 3],
+                        v: [0.0; 3],
+                        omega: [0.0; 3],
+                    };
+                    if words.len() == 10 {
+                        for c in 0..3 {
+                            a.image[c] = num(path, ln, "image flag", Some(words[7 + c]))?;
+                        }
+                    }
+                    if a.kind == 0 || (d.n_types > 0 && a.kind as usize > d.n_types) {
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!("atom type {} outside 1..{}", a.kind, d.n_types),
+                        ));
+                    }
+                    if a.diameter <= 0.0 || !a.diameter.is_finite() {
+                        return Err(FormatError::parse(path, ln, format!("diameter must be > 0 (got {})", a.diameter)));
+                    }
+                    if a.density <= 0.0 || !a.density.is_finite() {
+                        return Err(FormatError::parse(path, ln, format!("density must be > 0 (got {})", a.density)));
+                    }
+                    if by_id.insert(a.id, d.atoms.len()).is_some() {
+                        return Err(FormatError::parse(path, ln, format!("atom id {} appears twice", a.id)));
+                    }
+                    d.atoms.push(a);
+                }
+                Some("Velocities") => {
+                    if words.len() != 7 {
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!("Velocities (sphere): expected 'id vx vy vz wx wy wz', got {} fields", words.len()),
+                        ));
+                    }
+                    let id: u64 = num(path, ln, "atom id", Some(words[0]))?;
+                    let &k = by_id.get(&id).ok_or_else(|| {
+                        FormatError::parse(path, ln, format!("Velocities: atom id {id} is not in the Atoms section"))
+                    })?;
+                    for c in 0..3 {
+                        d.atoms[k].v[c] = num(path, ln, "velocity", Some(words[1 + c]))?;
+                        d.atoms[k].omega[c] = num(path, ln, "angular velocity", Some(words[4 + c]))?;
+                    }
+                    velocities_seen += 1;
+                }
+                Some(_) => {}
+            }
+        }
+        if let Some(n) = n_atoms {
+            if n != d.atoms.len() {
+                return Err(FormatError::parse(
+                    path,
+                    0,
+                    format!("header says {n} atoms, the Atoms section has {}", d.atoms.len()),
+                ));
+            }
+        }
+        if velocities_seen > 0 && velocities_seen != d.atoms.len() {
+            return Err(FormatError::parse(
+                path,
+                0,
+                format!("Velocities has {velocities_seen} lines for {} atoms", d.atoms.len()),
+            ));
+        }
+        for (a, name) in ["x", "y", "z"].iter().enumerate() {
+            if !boxes[a] {
+                return Err(FormatError::parse(path, 0, format!("missing '{name}lo {name}hi' line")));
+            }
+        }
+        Ok(d)
+    }
+
+    /// The file's text (`%.17g`-equivalent, so values round-trip exactly).
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "{}\n", self.title);
+        let _ = writeln!(s, "{} atoms", self.atoms.len());
+        let _ = writeln!(s, "{} atom types\n", self.n_types);
+        for (a, n) in ["x", "y", "z"].iter().enumerate() {
+            let _ = writeln!(s, "{:?} {:?} {n}lo {n}hi", self.lo[a], self.hi[a]);
+        }
+        let _ = writeln!(s, "\nAtoms # sphere\n");
+        for a in &self.atoms {
+            let _ = writeln!(
+                s,
+                "{} {} {:?} {:?} {:?} {:?} {:?} {} {} {}",
+                a.id, a.kind, a.diameter, a.density, a.x[0], a.x[1], a.x[2], a.image[0], a.image[1], a.image[2]
+            );
+        }
+        let _ = writeln!(s, "\nVelocities\n");
+        for a in &self.atoms {
+            let _ = writeln!(
+                s,
+                "{} {:?} {:?} {:?} {:?} {:?} {:?}",
+                a.id, a.v[0], a.v[1], a.v[2], a.omega[0], a.omega[1], a.omega[2]
+            );
+        }
+        s
+    }
+}
+
+/// One atom row of a dump frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DumpAtom {
+    /// Atom id.
+    pub id: u64,
+    /// Atom type (1-based).
+    pub kind: u32,
+    /// Radius.
+    pub radius: f64,
+    /// Position, velocity, angular velocity, force, torque.
+    pub x: [f64; 3],
+    /// Velocity.
+    pub v: [f64; 3],
+    /// Angular velocity.
+    pub omega: [f64; 3],
+    /// Force.
+    pub f: [f64; 3],
+    /// Torque.
+    pub tq: [f64; 3],
+}
+
+/// Column names of the frames Talus writes (OVITO reads them).
+pub const DUMP_COLUMNS: &str = "id type radius x y z vx vy vz omegax omegay omegaz fx fy fz tqx tqy tqz";
+
+/// Appends one `dump custom` frame to `out`. `boundary` is LAMMPS' two-letter code per axis
+/// (`pp` periodic, `ff` fixed). Floats are written in shortest round-trip form.
+pub fn write_dump_frame(out: &mut String, step: u64, lo: [f64; 3], hi: [f64; 3], boundary: [&str; 3], atoms: &[DumpAtom]) {
+    let _ = writeln!(out, "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}", atoms.len());
+    let _ = writeln!(out, "ITEM: BOX BOUNDS {} {} {}", boundary[0], boundary[1], boundary[2]);
+    for a in 0..3 {
+        let _ = writeln!(out, "{:?} {:?}", lo[a], hi[a]);
+    }
+    let _ = writeln!(out, "ITEM: ATOMS {DUMP_COLUMNS}");
+    for a in atoms {
+        let _ = write!(out, "{} {} {:?}", a.id, a.kind, a.radius);
+        for v in [a.x, a.v, a.omega, a.f, a.tq] {
+            for c in v {
+                let _ = write!(out, " {c:?}");
+            }
+        }
+        out.push('\n');
+    }
+}
+
+/// A frame read from a dump: the step and rows keyed by column name.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DumpFrame {
+    /// Time step.
+    pub step: u64,
+    /// Column names.
+    pub columns: Vec<String>,
+    /// One row per atom.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl DumpFrame {
+    /// Index of column `name`.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c == name)
+    }
+}
+
+/// Reads every frame of a `dump custom` text file.
+pub fn read_dump(path: &Path) -> Result<Vec<DumpFrame>> {
+    let text = read_text(path)?;
+    let lines: Vec<&str> = text.lines().collect();
+    let mut frames = Vec::new();
+    let mut k = 0;
+    while k < lines.len() {
+        if !lines[k].starts_with("ITEM: TIMESTEP") {
+            k += 1;
+            continue;
+        }
+        let step: u64 = num(path, k + 2, "timestep", lines.get(k + 1).map(|s| s.trim()))?;
+        let n: usize = num(path, k + 4, "number of atoms", lines.get(k + 3).map(|s| s.trim()))?;
+        let header = lines
+            .get(k + 8)
+            .filter(|l| l.starts_with("ITEM: ATOMS"))
+            .ok_or_else(|| FormatError::parse(path, k + 9, "expected 'ITEM: ATOMS ...'"))?;
+        let columns: Vec<String> = header["ITEM: ATOMS".len()..].split_whitespace().map(String::from).collect();
+        let mut rows = Vec::with_capacity(n);
+        for r in 0..n {
+            let ln = k + 9 + r;
+            let line = lines.get(ln).ok_or_else(|| FormatError::parse(path, ln + 1, "frame ends early"))?;
+            let row: Vec<f64> = line
+                .split_whitespace()
+                .map(|w| num(path, ln + 1, "dump value", Some(w)))
+                .collect::<Result<_>>()?;
+            if row.len() != columns.len() {
+                return Err(FormatError::parse(path, ln + 1, format!("expected {} values", columns.len())));
+            }
+            rows.push(row);
+        }
+        frames.push(DumpFrame { step, columns, rows });
+        k += 9 + n;
+    }
+    Ok(frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = "title line\n\n2 atoms\n1 atom types\n\n-1.0 1.0 xlo xhi\n-1.0 1.0 ylo yhi\n-1 1 zlo zhi\n\nAtoms # sphere\n\n1 1 0.1 2.5 -0.1 0.0 0.0\n2 1 0.1 2.5 0.1 0.04 0.03\n\nVelocities\n\n1 5.0 0.5 0.0 10.0 -20.0 30.0\n2 -5.0 -0.5 0.2 -15.0 5.0 25.0\n";
+
+    #[test]
+    fn reads_atoms_and_velocities() {
+        let d = LammpsData::parse(Path::new("t.data"), SAMPLE).unwrap();
+        assert_eq!(d.atoms.len(), 2);
+        assert_eq!(d.atoms[1].x, [0.1, 0.04, 0.03]);
+        assert_eq!(d.atoms[1].omega, [-15.0, 5.0, 25.0]);
+        assert_eq!(d.lo, [-1.0; 3]);
+        let again = LammpsData::parse(Path::new("t.data"), &d.to_text()).unwrap();
+        assert_eq!(again.atoms, d.atoms);
+    }
+
+    #[test]
+    fn bad_field_names_file_and_line() {
+        let bad = SAMPLE.replace("2 1 0.1 2.5 0.1 0.04 0.03", "2 1 0.1 2.5 0.1 zz 0.03");
+        let e = LammpsData::parse(Path::new("t.data"), &bad).unwrap_err().to_string();
+        assert_eq!(e, "t.data:13: y: cannot read 'zz' as a number");
+        let bad = SAMPLE.replace("2 atoms", "3 atoms");
+        let e = LammpsData::parse(Path::new("t.data"), &bad).unwrap_err().to_string();
+        assert!(e.contains("header says 3 atoms"), "{e}");
+    }
+
+    #[test]
+    fn dump_round_trip() {
+        let a = DumpAtom {
+            id: 7,
+            kind: 2,
+            radius: 0.05,
+            x: [0.1, 0.2, 1.0 / 3.0],
+            v: [1.0, -2.0, 3.5],
+            omega: [0.0; 3],
+            f: [1e-300, 0.0, -4.0],
+            tq: [0.0; 3],
+        };
+        let mut s = String::new();
+        write_dump_frame(&mut s, 10, [0.0; 3], [1.0; 3], ["pp", "pp", "ff"], std::slice::from_ref(&a));
+        let dir = std::env::temp_dir().join(format!("talus-dump-{}", std::process::id()));
+        std::fs::write(&dir, &s).unwrap();
+        let frames = read_dump(&dir).unwrap();
+        std::fs::remove_file(&dir).unwrap();
+        assert_eq!(frames[0].step, 10);
+        let z = frames[0].column("z").unwrap();
+        assert_eq!(frames[0].rows[0][z], 1.0 / 3.0);
+        assert_eq!(frames[0].rows[0][frames[0].column("fx").unwrap()], 1e-300);
+    }
+}

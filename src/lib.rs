@@ -1,0 +1,1 @@
+//! Talus: scenarios, runs, benchmarks and the command line around the engine.
