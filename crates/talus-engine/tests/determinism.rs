@@ -1,0 +1,84 @@
+//! Bit-reproducibility: the state after N steps (its checksum) does not depend on the
+//! thread count, on how often particles are re-sorted, on insertion or deletion of
+//! unrelated particles, or on a save and restore in the middle of the run.
+
+mod common;
+use common::*;
+use talus_engine::{ParticleInit, Simulation};
+use talus_formats::lammps::LammpsData;
+
+fn settle(periodic: bool) -> Simulation {
+    let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
+    simulation(&data, &[1], [periodic, periodic, false], vec![floor()], true)
+}
+
+fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(f)
+}
+
+#[test]
+fn checksum_is_independent_of_thread_count() {
+    let sums: Vec<u64> = [1, 2, 3]
+        .iter()
+        .map(|&n| {
+            with_threads(n, || {
+                let mut sim = settle(true);
+                sim.config.sort_every = 3;
+                sim.run(1500);
+                sim.checksum()
+            })
+        })
+        .collect();
+    eprintln!("checksums with 1, 2, 3 threads: {sums:x?}");
+    assert_eq!(sums[0], sums[1]);
+    assert_eq!(sums[0], sums[2]);
+}
+
+#[test]
+fn checksum_is_independent_of_sorting() {
+    let sums: Vec<u64> = [0, 1, 5]
+        .iter()
+        .map(|&every| {
+            let mut sim = settle(true);
+            sim.config.sort_every = every;
+            sim.run(1500);
+            sim.checksum()
+        })
+        .collect();
+    assert_eq!(sums[0], sums[1]);
+    assert_eq!(sums[0], sums[2]);
+}
+
+#[test]
+fn inserting_and_deleting_elsewhere_disturbs_nobody() {
+    // Without periodic axes the rebuild schedule cannot change any coordinate, so an
+    // extra particle far away (and the extra rebuilds it causes) must leave every other
+    // particle bit-identical, contact histories included.
+    let mut plain = settle(false);
+    plain.run(1200);
+    let mut other = settle(false);
+    other.run(400);
+    let far = ParticleInit { id: 100_000, kind: 1, radius: 0.05, mass: 1e-3, x: [0.5, 0.5, 1.9], v: [0.0; 3], omega: [0.0; 3], frozen: false };
+    other.insert(far);
+    other.run(400);
+    assert!(other.particles.slot_of(100_000).is_some());
+    other.delete(100_000);
+    other.run(400);
+    assert!(other.particles.slot_of(100_000).is_none());
+    assert_eq!(plain.checksum(), other.checksum());
+}
+
+#[test]
+fn save_and_restore_continues_bit_for_bit() {
+    let mut whole = settle(true);
+    whole.run(1500);
+    let mut first = settle(true);
+    first.run(700);
+    let state = first.state();
+    let config = first.config.clone();
+    drop(first);
+    let mut second = Simulation::from_state(config, &state);
+    second.run(800);
+    assert_eq!(second.step, 1500);
+    assert_eq!(whole.checksum(), second.checksum());
+}
