@@ -6,12 +6,15 @@
 //! * **Pairs** (the half list): each physical pair once, owned by its lower-id particle;
 //!   the owner's row is the tail of its full row (the partners with higher ids). Pair
 //!   state (shear history, the last force and torque vector) lives here.
-//! * **Incidence**: aligned with the full rows, the pair index of every entry, with the
-//!   top bit set when the local is the pair's partner (it then receives `-F`).
+//! * **Partner positions**: for every pair, where the owner appears among the *lower*
+//!   partners of the partner's row. The pair kernel accumulates each owner's force over
+//!   its own row and writes `(F, t)` there; the partner then sums its lower entries
+//!   contiguously.
 //!
-//! Summing a local's force over its full row gives every particle the same summation order
-//! (its partners in id order), whatever the thread count, the array order or, under domain
-//! decomposition, the cut of space. That is what makes runs bit-reproducible.
+//! Every particle's force is thus summed in one canonical order: its higher-id partners in
+//! increasing id, then its lower-id partners in increasing id. That order depends on ids
+//! only, not on the thread count, the array order or, under domain decomposition, the cut
+//! of space, which is what makes runs bit-reproducible.
 //!
 //! # Separation of a pair
 //! Always computed from the lower-id particle `a` to the higher-id one `b` as
@@ -27,19 +30,30 @@ use crate::shared::SharedMut;
 use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
 
-/// Bit marking an incidence entry whose local is the pair's partner.
-pub const PARTNER_BIT: u32 = 1 << 31;
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
 
-/// State of one pair in the half list.
+/// What the pair kernel needs of a pair that does not change between builds.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PairState {
-    /// Shear displacement (history).
-    pub history: Vec3,
-    /// Force on the owner of the last evaluation (partner gets `-force`).
+pub struct PairStatic {
+    /// Effective mass with LAMMPS' frozen-partner rule.
+    pub meff: f64,
+    /// Owner radius.
+    pub radi: f64,
+    /// Partner radius.
+    pub radj: f64,
+    /// Index of the pair's law in the contact table (`type_i * n_types + type_j`).
+    pub law: u32,
+    /// `true` when either slot is a ghost (its image shift must be applied).
+    pub ghost: bool,
+}
+
+/// What one pair contributed in the last force evaluation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairForce {
+    /// Force on the owner (the partner gets `-force`).
     pub force: Vec3,
-    /// Torque vector `t`: owner gets `-R_owner t`, partner `-R_partner t`.
+    /// Torque vector `t`: the owner gets `-R_owner t`, the partner `-R_partner t`.
     pub torque: Vec3,
 }
 
@@ -47,7 +61,9 @@ pub struct PairState {
 struct ChunkRows {
     entries: Vec<(u64, u32)>,
     counts: Vec<u32>,
+    hits: Vec<u32>,
 }
+
 
 /// The neighbour lists and pair states.
 #[derive(Default, Debug)]
@@ -62,6 +78,7 @@ pub struct NeighborList {
     cell_start: Vec<u32>,
     cell_slots: Vec<u32>,
     cell_fill: Vec<u32>,
+    binned: Binned,
     chunk_rows: Vec<ChunkRows>,
     /// Start of each local's full row (`n_local + 1` entries).
     pub full_start: Vec<u32>,
@@ -69,8 +86,7 @@ pub struct NeighborList {
     pub full_slot: Vec<u32>,
     /// Partner id of each full-row entry.
     pub full_id: Vec<u64>,
-    /// Pair index of each full-row entry (see [`PARTNER_BIT`]).
-    pub incidence: Vec<u32>,
+
     /// Start of each local's owned pairs (`n_local + 1` entries).
     pub pair_start: Vec<u32>,
     /// Owner slot of each pair.
@@ -79,24 +95,36 @@ pub struct NeighborList {
     pub partner: Vec<u32>,
     /// Partner id of each pair.
     pub partner_id: Vec<u64>,
-    /// Pair states.
-    pub pairs: Vec<PairState>,
+    /// Shear history of each pair.
+    pub history: Vec<Vec3>,
+    /// Per-pair constants of the kernel.
+    pub statics: Vec<PairStatic>,
+    /// Per pair: index in `lower_force` of the owner among the partner's lower partners.
+    pub partner_pos: Vec<u32>,
+    /// Force and torque vector of each pair in the last evaluation, stored in the order of
+    /// the partners' rows (see [`NeighborList::lower_range`]).
+    pub lower_force: Vec<PairForce>,
     old_pair_start: Vec<u32>,
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Seconds spent in the parts of [`NeighborList::build`]: binning, row search,
+    /// concatenation, placing rows and histories, partner positions.
+    pub build_seconds: [f64; 5],
 }
 
-/// Canonical squared separation of slots `i` and `j` (see the module doc).
+/// Separation of slots `i` and `j`: `(x_i - x_j) - (shift_j - shift_i)`. Swapping the
+/// two negates every component exactly (IEEE subtraction is antisymmetric), so `|d|^2`
+/// does not depend on the order, and with `i` the lower id it is the canonical separation
+/// of the module doc.
 #[inline(always)]
-pub fn canonical_separation(p: &Particles, i: usize, j: usize) -> Vec3 {
-    let (a, b) = if p.id[i] < p.id[j] { (i, j) } else { (j, i) };
-    let (xa, xb, sa, sb) = (p.x[a], p.x[b], p.shift[a], p.shift[b]);
+pub fn separation(p: &Particles, i: usize, j: usize) -> Vec3 {
+    let (xi, xj, si, sj) = (p.x[i], p.x[j], p.shift[i], p.shift[j]);
     [
-        (xa[0] - xb[0]) - (sb[0] - sa[0]),
-        (xa[1] - xb[1]) - (sb[1] - sa[1]),
-        (xa[2] - xb[2]) - (sb[2] - sa[2]),
+        (xi[0] - xj[0]) - (sj[0] - si[0]),
+        (xi[1] - xj[1]) - (sj[1] - si[1]),
+        (xi[2] - xj[2]) - (sj[2] - si[2]),
     ]
 }
 
@@ -111,13 +139,20 @@ impl NeighborList {
         self.owner.len()
     }
 
+    /// The entries of `lower_force` that local `j` receives (its lower-id partners, in
+    /// increasing id).
+    #[inline(always)]
+    pub fn lower_range(&self, j: usize) -> std::ops::Range<usize> {
+        (self.full_start[j] - self.pair_start[j]) as usize..(self.full_start[j + 1] - self.pair_start[j + 1]) as usize
+    }
+
     /// Keeps the current pairs as the "previous build" from which the next build takes
     /// its histories, and points every local at its own row.
     pub fn retire_rows(&mut self, particles: &mut Particles) {
         std::mem::swap(&mut self.old_pair_start, &mut self.pair_start);
         std::mem::swap(&mut self.old_partner_id, &mut self.partner_id);
         self.old_history.clear();
-        self.old_history.extend(self.pairs.iter().map(|s| s.history));
+        self.old_history.extend_from_slice(&self.history);
         let rows = self.old_pair_start.len().saturating_sub(1);
         for (i, r) in particles.prev_row.iter_mut().enumerate() {
             *r = if i < rows { i as u32 } else { NONE };
@@ -149,15 +184,15 @@ impl NeighborList {
             .map(|i| {
                 let (s, e) = (self.pair_start[i] as usize, self.pair_start[i + 1] as usize);
                 (s..e)
-                    .filter(|&k| self.pairs[k].history != ZERO)
-                    .map(|k| (self.partner_id[k], self.pairs[k].history))
+                    .filter(|&k| self.history[k] != ZERO)
+                    .map(|k| (self.partner_id[k], self.history[k]))
                     .collect()
             })
             .collect()
     }
 
-    /// Bins every slot into a cell grid of edge >= `cutoff` over the slots' bounding box.
-    fn bin(&mut self, p: &Particles, cutoff: f64) {
+    /// Bins every slot into a cell grid of edge >= `edge` over the slots' bounding box.
+    fn bin(&mut self, p: &Particles, edge: f64) {
         let n = p.n_slots();
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
@@ -172,10 +207,14 @@ impl NeighborList {
             lo = ZERO;
             hi = ZERO;
         }
+        let lo0 = lo;
         // a margin on the edge guards the "one cell apart" property against rounding
-        let mut cell = cutoff * (1.0 + 1e-9) + 1e-300;
-        let max_cells = 4 * n + 64;
+        let mut cell = edge * (1.0 + 1e-9) + 1e-300;
+        let max_cells = 32 * n + 64;
         let dims = loop {
+            // the grid is anchored on a lattice of pitch `cell` through the origin, so grids
+            // of the same pitch (sorting, building) share their cell boundaries
+            lo = lo0.map(|c| (c / cell).floor() * cell);
             let d = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / cell).floor() as usize + 1).max(1));
             if d[0] * d[1] * d[2] <= max_cells {
                 break d;
@@ -213,6 +252,19 @@ impl NeighborList {
             self.cell_slots[self.cell_fill[c] as usize] = s as u32;
             self.cell_fill[c] += 1;
         }
+        // positions (image shift applied) and radii in cell order, for a contiguous scan
+        let b = &mut self.binned;
+        for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
+            v.clear();
+        }
+        for &s in &self.cell_slots {
+            let s = s as usize;
+            let (x, sh) = (p.x[s], p.shift[s]);
+            b.x.push(x[0] + sh[0]);
+            b.y.push(x[1] + sh[1]);
+            b.z.push(x[2] + sh[2]);
+            b.r.push(p.radius[s]);
+        }
     }
 
     /// Spatial order of the locals (by cell of a grid of edge `cutoff`), for
@@ -226,169 +278,294 @@ impl NeighborList {
 
     /// Builds the lists. Ghosts must be in place; locals carry `prev_row`.
     /// Pairs of two frozen particles are left out.
-    pub fn build(&mut self, p: &Particles, r_max: f64) {
+    pub fn build(&mut self, p: &Particles, r_max: f64, n_types: usize) {
         let cutoff = 2.0 * r_max + self.skin;
+        let mut clock = std::time::Instant::now();
+        let mut lap = |k: usize, times: &mut [f64; 5]| {
+            let now = std::time::Instant::now();
+            times[k] += (now - clock).as_secs_f64();
+            clock = now;
+        };
+        let mut times = self.build_seconds;
         self.bin(p, cutoff);
+        lap(0, &mut times);
         let n = p.n_local;
         let nchunks = n.div_ceil(CHUNK);
         if self.chunk_rows.len() < nchunks {
             self.chunk_rows.resize_with(nchunks, ChunkRows::default);
         }
-        let skin = self.skin;
-        let dims = self.grid_dims;
-        let cell_start = &self.cell_start;
-        let cell_slots = &self.cell_slots;
-        let cell_of = &self.cell_of;
         // 1. full rows, one buffer per chunk
+        let grid = Grid {
+            dims: self.grid_dims,
+            cell_start: &self.cell_start,
+            cell_slots: &self.cell_slots,
+            cell_of: &self.cell_of,
+            binned: &self.binned,
+        };
+        let avx2 = has_avx2();
+        let skin = self.skin;
         self.chunk_rows[..nchunks].par_iter_mut().enumerate().for_each(|(c, buf)| {
-            buf.entries.clear();
-            buf.counts.clear();
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                let start = buf.entries.len();
-                let cell = cell_of[i] as usize;
-                let cx = cell % dims[0];
-                let cy = (cell / dims[0]) % dims[1];
-                let cz = cell / (dims[0] * dims[1]);
-                let (idi, ri, fi) = (p.id[i], p.radius[i], p.frozen[i]);
-                for z in cz.saturating_sub(1)..(cz + 2).min(dims[2]) {
-                    for y in cy.saturating_sub(1)..(cy + 2).min(dims[1]) {
-                        let row = (z * dims[1] + y) * dims[0];
-                        let c0 = row + cx.saturating_sub(1);
-                        let c1 = row + (cx + 1).min(dims[0] - 1);
-                        let (s0, s1) = (cell_start[c0] as usize, cell_start[c1 + 1] as usize);
-                        for &j in &cell_slots[s0..s1] {
-                            let j = j as usize;
-                            let idj = p.id[j];
-                            if idj == idi || (fi && p.frozen[j]) {
-                                continue;
-                            }
-                            let d = canonical_separation(p, i, j);
-                            let cut = ri + p.radius[j] + skin;
-                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < cut * cut {
-                                buf.entries.push((idj, j as u32));
-                            }
-                        }
-                    }
-                }
-                buf.entries[start..].sort_unstable_by_key(|e| e.0);
-                buf.counts.push((buf.entries.len() - start) as u32);
+            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU has AVX2 (checked at run time).
+                return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
             }
+            full_rows_chunk(p, &grid, skin, range, buf)
         });
+        lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row)
         self.full_start.clear();
         self.full_start.push(0);
         self.pair_start.clear();
         self.pair_start.push(0);
-        let mut total = 0u32;
-        let mut total_pairs = 0u32;
+        let (mut total, mut total_pairs) = (0u32, 0u32);
         for buf in &self.chunk_rows[..nchunks] {
             let mut k = 0usize;
             for &cnt in &buf.counts {
                 let i = self.full_start.len() - 1;
                 let row = &buf.entries[k..k + cnt as usize];
-                let higher = row.iter().filter(|e| e.0 > p.id[i]).count() as u32;
+                let lower = row.partition_point(|e| e.0 < p.id[i]) as u32;
                 total += cnt;
-                total_pairs += higher;
+                total_pairs += cnt - lower;
                 self.full_start.push(total);
                 self.pair_start.push(total_pairs);
                 k += cnt as usize;
             }
         }
-        let total = total as usize;
-        let total_pairs = total_pairs as usize;
+        let (total, total_pairs) = (total as usize, total_pairs as usize);
         self.full_slot.resize(total, 0);
         self.full_id.resize(total, 0);
-        self.incidence.resize(total, 0);
         self.owner.resize(total_pairs, 0);
         self.partner.resize(total_pairs, 0);
         self.partner_id.resize(total_pairs, 0);
-        self.pairs.resize(total_pairs, PairState::default());
+        self.history.resize(total_pairs, ZERO);
+        self.statics.resize(total_pairs, PairStatic::default());
+        self.partner_pos.resize(total_pairs, 0);
+        self.lower_force.resize(total_pairs, PairForce::default());
+        lap(2, &mut times);
+        // 3. rows into place, pairs with their carried histories
         {
-            let full_slot = SharedMut::new(&mut self.full_slot);
-            let full_id = SharedMut::new(&mut self.full_id);
-            let owner = SharedMut::new(&mut self.owner);
-            let partner = SharedMut::new(&mut self.partner);
-            let partner_id = SharedMut::new(&mut self.partner_id);
-            let pairs = SharedMut::new(&mut self.pairs);
-            let full_start = &self.full_start;
-            let pair_start = &self.pair_start;
-            let old_start = &self.old_pair_start;
-            let old_id = &self.old_partner_id;
-            let old_hist = &self.old_history;
+            let out = RowsOut {
+                full_slot: SharedMut::new(&mut self.full_slot),
+                full_id: SharedMut::new(&mut self.full_id),
+                owner: SharedMut::new(&mut self.owner),
+                partner: SharedMut::new(&mut self.partner),
+                partner_id: SharedMut::new(&mut self.partner_id),
+                history: SharedMut::new(&mut self.history),
+                statics: SharedMut::new(&mut self.statics),
+            };
+            let old = OldRows { start: &self.old_pair_start, id: &self.old_partner_id, history: &self.old_history };
+            let (full_start, pair_start) = (&self.full_start, &self.pair_start);
             self.chunk_rows[..nchunks].par_iter().enumerate().for_each(|(c, buf)| {
-                let i0 = c * CHUNK;
-                let i1 = ((c + 1) * CHUNK).min(n);
-                let (fs, fe) = (full_start[i0] as usize, full_start[i1] as usize);
-                let (ps, pe) = (pair_start[i0] as usize, pair_start[i1] as usize);
+                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
-                let (fslot, fid) = unsafe { (full_slot.range(fs, fe), full_id.range(fs, fe)) };
-                let (own, par, pid, st) = unsafe {
-                    (owner.range(ps, pe), partner.range(ps, pe), partner_id.range(ps, pe), pairs.range(ps, pe))
-                };
-                for (k, &(id, slot)) in buf.entries.iter().enumerate() {
-                    fid[k] = id;
-                    fslot[k] = slot;
-                }
-                for i in i0..i1 {
-                    let re = full_start[i + 1] as usize - fs;
-                    let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
-                    let tail = re - (qe - qs);
-                    // the previous row of this particle, for its histories
-                    let prev = p.prev_row[i];
-                    let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old_start.len() {
-                        (old_start[prev as usize] as usize, old_start[prev as usize + 1] as usize)
-                    } else {
-                        (0, 0)
-                    };
-                    for (q, k) in (qs..qe).zip(tail..re) {
-                        own[q] = i as u32;
-                        par[q] = fslot[k];
-                        pid[q] = fid[k];
-                        while os < oe && old_id[os] < fid[k] {
-                            os += 1;
-                        }
-                        let history = if os < oe && old_id[os] == fid[k] { old_hist[os] } else { ZERO };
-                        st[q] = PairState { history, force: ZERO, torque: ZERO };
-                    }
-                }
+                unsafe { place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types) }
             });
         }
-        // 3. incidence: which pair each full-row entry is
+        lap(3, &mut times);
+        // 4. where each pair's force goes in its partner's row
         {
-            let incidence = SharedMut::new(&mut self.incidence);
-            let full_start = &self.full_start;
-            let full_slot = &self.full_slot;
-            let full_id = &self.full_id;
-            let pair_start = &self.pair_start;
-            let partner_id = &self.partner_id;
+            let partner_pos = SharedMut::new(&mut self.partner_pos);
+            let lists = Lists { full_start: &self.full_start, full_id: &self.full_id, pair_start: &self.pair_start, partner: &self.partner };
             (0..nchunks).into_par_iter().for_each(|c| {
-                let i0 = c * CHUNK;
-                let i1 = ((c + 1) * CHUNK).min(n);
-                let (fs, fe) = (full_start[i0] as usize, full_start[i1] as usize);
+                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let (ps, pe) = (lists.pair_start[range.start] as usize, lists.pair_start[range.end] as usize);
                 // SAFETY: disjoint ranges per chunk.
-                let inc = unsafe { incidence.range(fs, fe) };
-                for i in i0..i1 {
-                    let (rs, re) = (full_start[i] as usize, full_start[i + 1] as usize);
-                    let own = pair_start[i] as usize;
-                    let tail = re - (pair_start[i + 1] as usize - own);
-                    for k in rs..re {
-                        inc[k - fs] = if k >= tail {
-                            (own + (k - tail)) as u32
-                        } else {
-                            // the pair is owned by the lower-id partner's local copy
-                            let q = p.source[full_slot[k] as usize] as usize;
-                            debug_assert_eq!(p.id[q], full_id[k]);
-                            let (qs, qe) = (pair_start[q] as usize, pair_start[q + 1] as usize);
-                            let pos = partner_id[qs..qe]
-                                .binary_search(&p.id[i])
-                                .expect("neighbour rows are symmetric");
-                            (qs + pos) as u32 | PARTNER_BIT
-                        };
-                    }
-                }
+                let out = unsafe { partner_pos.range(ps, pe) };
+                partner_pos_chunk(p, range, &lists, out);
             });
         }
+        lap(4, &mut times);
+        self.build_seconds = times;
         self.builds += 1;
+    }
+}
+
+struct Grid<'a> {
+    dims: [usize; 3],
+    cell_start: &'a [u32],
+    cell_slots: &'a [u32],
+    cell_of: &'a [u32],
+    binned: &'a Binned,
+}
+
+/// Shifted positions and radii of all slots in cell order (structure of arrays, so the
+/// candidate test vectorises).
+#[derive(Default, Debug)]
+struct Binned {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    r: Vec<f64>,
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`full_rows_chunk`] compiled for AVX2 (same results: Rust never contracts `a * b + c`
+/// into a fused multiply-add, so vector and scalar arithmetic round alike).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn full_rows_chunk_avx2(p: &Particles, grid: &Grid, skin: f64, range: std::ops::Range<usize>, buf: &mut ChunkRows) {
+    full_rows_chunk(p, grid, skin, range, buf)
+}
+
+struct RowsOut<'a> {
+    full_slot: SharedMut<'a, u32>,
+    full_id: SharedMut<'a, u64>,
+    owner: SharedMut<'a, u32>,
+    partner: SharedMut<'a, u32>,
+    partner_id: SharedMut<'a, u64>,
+    history: SharedMut<'a, Vec3>,
+    statics: SharedMut<'a, PairStatic>,
+}
+
+struct OldRows<'a> {
+    start: &'a [u32],
+    id: &'a [u64],
+    history: &'a [Vec3],
+}
+
+struct Lists<'a> {
+    full_start: &'a [u32],
+    full_id: &'a [u64],
+    pair_start: &'a [u32],
+    partner: &'a [u32],
+}
+
+/// The full rows of the locals in `range`: every slot within `R_i + R_j + skin`, by id.
+/// The candidates of each of the nine rows of three cells around the particle are
+/// contiguous in the binned arrays and tested without branches.
+#[inline(always)]
+fn full_rows_chunk(p: &Particles, grid: &Grid, skin: f64, range: std::ops::Range<usize>, buf: &mut ChunkRows) {
+    let dims = grid.dims;
+    let b = grid.binned;
+    buf.entries.clear();
+    buf.counts.clear();
+    for i in range {
+        let start = buf.entries.len();
+        let cell = grid.cell_of[i] as usize;
+        let cx = cell % dims[0];
+        let cy = (cell / dims[0]) % dims[1];
+        let cz = cell / (dims[0] * dims[1]);
+        let (idi, ri, fi) = (p.id[i], p.radius[i], p.frozen[i]);
+        let (x, sh) = (p.x[i], p.shift[i]);
+        let xi = [x[0] + sh[0], x[1] + sh[1], x[2] + sh[2]];
+        let mut hits = 0usize;
+        for z in cz.saturating_sub(1)..(cz + 2).min(dims[2]) {
+            for y in cy.saturating_sub(1)..(cy + 2).min(dims[1]) {
+                let row = (z * dims[1] + y) * dims[0];
+                let c0 = row + cx.saturating_sub(1);
+                let c1 = row + (cx + 1).min(dims[0] - 1);
+                let (s0, s1) = (grid.cell_start[c0] as usize, grid.cell_start[c1 + 1] as usize);
+                if buf.hits.len() < hits + (s1 - s0) {
+                    buf.hits.resize(hits + (s1 - s0) + 64, 0);
+                }
+                let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
+                for k in 0..bx.len() {
+                    // Shifted positions X = x + shift give |X_i - X_j|^2 with the same bits from
+                    // both sides (subtraction is antisymmetric), so rows stay symmetric; the
+                    // tiny margin keeps every pair the exact separation would accept.
+                    let (dx, dy, dz) = (xi[0] - bx[k], xi[1] - by[k], xi[2] - bz[k]);
+                    let cut = (ri + br[k]) + skin;
+                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * (1.0 + 1e-12);
+                    buf.hits[hits] = (s0 + k) as u32;
+                    hits += hit as usize;
+                }
+            }
+        }
+        for &k in &buf.hits[..hits] {
+            let j = grid.cell_slots[k as usize] as usize;
+            let idj = p.id[j];
+            if idj != idi && !(fi && p.frozen[j]) {
+                buf.entries.push((idj, j as u32));
+            }
+        }
+        buf.entries[start..].sort_unstable_by_key(|e| e.0);
+        buf.counts.push((buf.entries.len() - start) as u32);
+    }
+}
+
+/// Copies a chunk's rows into the CSR arrays and fills its pairs, taking each pair's
+/// history from the particle's previous row (matched by partner id).
+///
+/// # Safety
+/// `range` must not overlap the range of any concurrent call.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn place_rows_chunk(
+    p: &Particles,
+    range: std::ops::Range<usize>,
+    buf: &ChunkRows,
+    full_start: &[u32],
+    pair_start: &[u32],
+    old: &OldRows,
+    out: &RowsOut,
+    n_types: usize,
+) {
+    let (fs, fe) = (full_start[range.start] as usize, full_start[range.end] as usize);
+    let (ps, pe) = (pair_start[range.start] as usize, pair_start[range.end] as usize);
+    let (fslot, fid) = (out.full_slot.range(fs, fe), out.full_id.range(fs, fe));
+    let (own, par, pid, hist) = (out.owner.range(ps, pe), out.partner.range(ps, pe), out.partner_id.range(ps, pe), out.history.range(ps, pe));
+    let statics = out.statics.range(ps, pe);
+    for (k, &(id, slot)) in buf.entries.iter().enumerate() {
+        fid[k] = id;
+        fslot[k] = slot;
+    }
+    for i in range {
+        let re = full_start[i + 1] as usize - fs;
+        let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
+        let tail = re - (qe - qs);
+        let prev = p.prev_row[i];
+        let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
+            (old.start[prev as usize] as usize, old.start[prev as usize + 1] as usize)
+        } else {
+            (0, 0)
+        };
+        for (q, k) in (qs..qe).zip(tail..re) {
+            own[q] = i as u32;
+            par[q] = fslot[k];
+            pid[q] = fid[k];
+            while os < oe && old.id[os] < fid[k] {
+                os += 1;
+            }
+            hist[q] = if os < oe && old.id[os] == fid[k] { old.history[os] } else { ZERO };
+            let j = fslot[k] as usize;
+            statics[q] = PairStatic {
+                meff: crate::contact::effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]),
+                radi: p.radius[i],
+                radj: p.radius[j],
+                law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
+                ghost: i >= p.n_local || j >= p.n_local,
+            };
+        }
+    }
+}
+
+/// For the pairs owned by the locals in `range`: the index in `lower_force` of the owner
+/// among its partner's lower-id partners.
+#[inline(never)]
+fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, out: &mut [u32]) {
+    let ps = l.pair_start[range.start] as usize;
+    for i in range {
+        let idi = p.id[i];
+        for q in l.pair_start[i] as usize..l.pair_start[i + 1] as usize {
+            // the partner's local copy (a ghost's source)
+            let j = p.source[l.partner[q] as usize] as usize;
+            let (rs, re) = (l.full_start[j] as usize, l.full_start[j + 1] as usize);
+            let lower = (re - rs) - (l.pair_start[j + 1] - l.pair_start[j]) as usize;
+            let pos = l.full_id[rs..rs + lower].binary_search(&idi).expect("neighbour rows are symmetric");
+            out[q - ps] = (rs + pos) as u32 - l.pair_start[j];
+        }
     }
 }
 

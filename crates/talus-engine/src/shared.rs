@@ -27,4 +27,15 @@ impl<'a, T> SharedMut<'a, T> {
         assert!(start <= end && end <= self.len, "SharedMut range out of bounds");
         std::slice::from_raw_parts_mut(self.ptr.add(start), end - start)
     }
+
+    /// Element `k`.
+    ///
+    /// # Safety
+    /// No other live reference to element `k` may exist.
+    #[allow(clippy::mut_from_ref)]
+    #[inline(always)]
+    pub unsafe fn get_mut(&self, k: usize) -> &mut T {
+        assert!(k < self.len, "SharedMut index out of bounds");
+        &mut *self.ptr.add(k)
+    }
 }

@@ -16,9 +16,9 @@
 //!
 //! Velocity-dependent forces therefore see half-step velocities, as in LAMMPS.
 
-use crate::contact::{effective_mass, ContactGeometry, ContactModel, ContactParams};
+use crate::contact::{ContactGeometry, ContactModel, ContactParams};
 use crate::domain::Domain;
-use crate::neighbor::{build_periodic_ghosts, NeighborList, PairState, CHUNK, PARTNER_BIT};
+use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, PairStatic, CHUNK};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::timers::{Phase, Timers};
@@ -181,6 +181,17 @@ pub struct Simulation {
     order: Vec<u32>,
     scratch: PermuteScratch,
     chunk_stats: Vec<StepStats>,
+    chunk_touching: Vec<Vec<u32>>,
+    kick: Vec<Kick>,
+}
+
+/// Per-particle half-step factors of `fix nve/sphere`, `dt/2 / m` and
+/// `dt/2 / 0.4 / (R^2 m)`, refreshed at every neighbour build (same bits as computing them
+/// every step).
+#[derive(Clone, Copy, Debug, Default)]
+struct Kick {
+    linear: f64,
+    angular: f64,
 }
 
 impl Simulation {
@@ -204,6 +215,8 @@ impl Simulation {
             order: Vec::new(),
             scratch: PermuteScratch::default(),
             chunk_stats: Vec::new(),
+            chunk_touching: Vec::new(),
+            kick: Vec::new(),
         };
         sim.particles.reserve(particles.len());
         for p in particles {
@@ -358,81 +371,37 @@ impl Simulation {
     /// the last neighbour build.
     fn initial_integrate(&mut self) -> f64 {
         let dt = self.config.dt;
-        let dtf = 0.5 * dt;
-        let dtfrotate = dtf / 0.4;
         let n = self.particles.n_local;
         let p = &mut self.particles;
-        let (mass, radius, frozen, f, t) = (&p.mass, &p.radius, &p.frozen, &p.force, &p.torque);
-        let xb = &p.x_at_build;
+        let (kick, frozen, f, t, xb) = (&self.kick, &p.frozen, &p.force, &p.torque, &p.x_at_build);
         p.x[..n]
             .par_chunks_mut(CHUNK)
             .zip(p.v[..n].par_chunks_mut(CHUNK))
             .zip(p.omega[..n].par_chunks_mut(CHUNK))
             .enumerate()
             .map(|(c, ((x, v), w))| {
-                let mut moved: f64 = 0.0;
-                for k in 0..x.len() {
-                    let i = c * CHUNK + k;
-                    if frozen[i] {
-                        continue;
-                    }
-                    let dtfm = dtf / mass[i];
-                    for a in 0..3 {
-                        v[k][a] += dtfm * f[i][a];
-                        x[k][a] += dt * v[k][a];
-                    }
-                    let dtirotate = dtfrotate / (radius[i] * radius[i] * mass[i]);
-                    for a in 0..3 {
-                        w[k][a] += dtirotate * t[i][a];
-                    }
-                    let d = [x[k][0] - xb[i][0], x[k][1] - xb[i][1], x[k][2] - xb[i][2]];
-                    moved = moved.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-                }
-                moved
+                let r = c * CHUNK..c * CHUNK + x.len();
+                initial_integrate_chunk(dt, &kick[r.clone()], &frozen[r.clone()], &f[r.clone()], &t[r.clone()], &xb[r], x, v, w)
             })
             .reduce(|| 0.0, f64::max)
     }
 
     /// Second half-kick of the locals; flags non-finite states.
     fn final_integrate(&mut self) {
-        let dtf = 0.5 * self.config.dt;
-        let dtfrotate = dtf / 0.4;
         let n = self.particles.n_local;
         let p = &mut self.particles;
-        let (mass, radius, frozen, f, t, x, id) = (&p.mass, &p.radius, &p.frozen, &p.force, &p.torque, &p.x, &p.id);
+        let (kick, frozen, f, t, x, id) = (&self.kick, &p.frozen, &p.force, &p.torque, &p.x, &p.id);
         let bad = p.v[..n]
             .par_chunks_mut(CHUNK)
             .zip(p.omega[..n].par_chunks_mut(CHUNK))
             .enumerate()
             .map(|(c, (v, w))| {
-                let mut bad: Option<u64> = None;
-                for k in 0..v.len() {
-                    let i = c * CHUNK + k;
-                    if frozen[i] {
-                        continue;
-                    }
-                    let dtfm = dtf / mass[i];
-                    for a in 0..3 {
-                        v[k][a] += dtfm * f[i][a];
-                    }
-                    let dtirotate = dtfrotate / (radius[i] * radius[i] * mass[i]);
-                    for a in 0..3 {
-                        w[k][a] += dtirotate * t[i][a];
-                    }
-                    let s = x[i][0] + x[i][1] + x[i][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
-                    if !s.is_finite() && bad.is_none_or(|b| id[i] < b) {
-                        bad = Some(id[i]);
-                    }
-                }
-                bad
+                let r = c * CHUNK..c * CHUNK + v.len();
+                final_integrate_chunk(&kick[r.clone()], &frozen[r.clone()], &f[r.clone()], &t[r.clone()], &x[r.clone()], &id[r], v, w)
             })
-            .reduce(|| None, |a, b| match (a, b) {
-                (Some(x), Some(y)) => Some(x.min(y)),
-                (x, None) => x,
-                (None, y) => y,
-            });
+            .reduce(|| None, min_id);
         if bad.is_some() {
-            self.stats.nonfinite = self.stats.nonfinite.min(bad).or(bad);
+            self.stats.nonfinite = min_id(self.stats.nonfinite, bad);
         }
     }
 
@@ -492,9 +461,22 @@ impl Simulation {
             p.permute(&self.order, &mut self.scratch);
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
-        self.neighbor.build(p, self.r_max);
+        self.neighbor.build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
+        self.refresh_kick();
+    }
+
+    fn refresh_kick(&mut self) {
+        let dtf = 0.5 * self.config.dt;
+        // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
+        let dtfrotate = dtf / 0.4;
+        let p = &self.particles;
+        self.kick.clear();
+        self.kick.extend((0..p.n_local).map(|i| Kick {
+            linear: dtf / p.mass[i],
+            angular: dtfrotate / (p.radius[i] * p.radius[i] * p.mass[i]),
+        }));
     }
 
     /// Rebuilds ghosts and lists from the positions of the last build (restore): the
@@ -508,10 +490,11 @@ impl Simulation {
         let dom = &self.config.domain;
         let cutoff = 2.0 * self.r_max + self.config.skin;
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
-        self.neighbor.build(p, self.r_max);
+        self.neighbor.build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
         p.update_ghosts();
+        self.refresh_kick();
     }
 
     /// Pair forces, the per-particle sum, gravity, walls, freezing. Returns the time at
@@ -519,120 +502,84 @@ impl Simulation {
     fn compute_forces(&mut self, update: bool, t0: Instant) -> Instant {
         let dt = self.config.dt;
         let table = &self.config.contacts;
-        let p = &self.particles;
-        let nl = &mut self.neighbor;
-        let (owner, partner) = (&nl.owner, &nl.partner);
-        const PAIR_CHUNK: usize = 2048;
-        let nchunks = nl.pairs.len().div_ceil(PAIR_CHUNK);
-        self.chunk_stats.resize(nchunks, StepStats::default());
-        nl.pairs
-            .par_chunks_mut(PAIR_CHUNK)
-            .zip(self.chunk_stats.par_iter_mut())
-            .enumerate()
-            .for_each(|(c, (chunk, out))| {
-                let mut st = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
-                for (k, ps) in chunk.iter_mut().enumerate() {
-                    let q = c * PAIR_CHUNK + k;
-                    let (i, j) = (owner[q] as usize, partner[q] as usize);
-                    if let Some(frac) = pair_force(p, table, i, j, ps, update, dt) {
-                        st.contacts += 1;
-                        let ids = (p.id[i], p.id[j]);
-                        if frac > st.max_overlap_fraction || (frac == st.max_overlap_fraction && ids < st.max_overlap_ids) || frac.is_nan() {
-                            st.max_overlap_fraction = if frac.is_nan() { f64::INFINITY } else { frac };
-                            st.max_overlap_ids = ids;
-                        }
-                    }
-                }
-                *out = st;
-            });
-        let t1 = self.timers.lap(Phase::Pair, t0);
-        // per-particle sum over partners in id order, then gravity, walls, freezing
         let n = self.particles.n_local;
+        let nchunks = n.div_ceil(CHUNK);
+        self.chunk_stats.resize(nchunks, StepStats::default());
+        if self.chunk_touching.len() < nchunks {
+            self.chunk_touching.resize_with(nchunks, Vec::new);
+        }
+        let nl = &mut self.neighbor;
         let p = &mut self.particles;
-        let (full_start, incidence, pairs) = (&nl.full_start, &nl.incidence, &nl.pairs);
-        let (radius, mass, frozen, x, v, omega, ids) = (&p.radius, &p.mass, &p.frozen, &p.x, &p.v, &p.omega, &p.id);
+        // 1. pairs, by owner rows: the owner's sum over its higher-id partners, and each
+        //    pair's force written where its partner will read it
+        {
+            let rows = Rows {
+                pair_start: &nl.pair_start,
+                partner: &nl.partner,
+                partner_id: &nl.partner_id,
+                statics: &nl.statics,
+                partner_pos: &nl.partner_pos,
+            };
+            let history = SharedMut::new(&mut nl.history);
+            let lower = SharedMut::new(&mut nl.lower_force);
+            let state = KernelView { x: &p.x, v: &p.v, omega: &p.omega, shift: &p.shift, id: &p.id };
+            p.force[..n]
+                .par_chunks_mut(CHUNK)
+                .zip(p.torque[..n].par_chunks_mut(CHUNK))
+                .zip(self.chunk_stats.par_iter_mut())
+                .zip(self.chunk_touching.par_iter_mut())
+                .enumerate()
+                .for_each(|(c, (((fc, tc), st), touching))| {
+                    let first = c * CHUNK;
+                    let (ps, pe) = (rows.pair_start[first] as usize, rows.pair_start[first + fc.len()] as usize);
+                    // SAFETY: the pairs of a chunk's rows belong to that chunk only, and every
+                    // pair writes its own entry of `lower` (partner positions are distinct).
+                    let hist = unsafe { history.range(ps, pe) };
+                    *st = unsafe { pair_rows_chunk(&state, table, &rows, first, hist, &lower, fc, tc, touching, update, dt) };
+                });
+        }
+        let mut stats = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+        for s in &self.chunk_stats {
+            stats.contacts += s.contacts;
+            worse_overlap(&mut stats, s.max_overlap_fraction, s.max_overlap_ids);
+        }
+        let t1 = self.timers.lap(Phase::Pair, t0);
+        // 2. every particle adds what its lower-id partners wrote for it, in id order
+        let radius = &p.radius;
+        let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
+        p.force[..n]
+            .par_chunks_mut(CHUNK)
+            .zip(p.torque[..n].par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, (fc, tc))| gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc));
+        let t2 = self.timers.lap(Phase::Pair, t1);
+        // gravity, walls, freezing
         let walls = &self.config.domain.walls;
         let nw = walls.len();
         let g = self.config.gravity;
         let wall_history = SharedMut::new(&mut p.wall_history);
-        let wall_stats: (f64, (u64, u64), Option<u64>) = p.force[..n]
+        let view = WallView { radius, mass: &p.mass, frozen: &p.frozen, x: &p.x, v: &p.v, omega: &p.omega, id: &p.id };
+        let (frac, ids, nonfinite) = p.force[..n]
             .par_chunks_mut(CHUNK)
             .zip(p.torque[..n].par_chunks_mut(CHUNK))
             .enumerate()
             .map(|(c, (fc, tc))| {
                 // SAFETY: chunk c owns the wall histories of its particles only.
                 let wh = unsafe { wall_history.range(c * CHUNK * nw, (c * CHUNK + fc.len()) * nw) };
-                let mut worst = (0.0f64, (u64::MAX, u64::MAX), None::<u64>);
-                for k in 0..fc.len() {
-                    let i = c * CHUNK + k;
-                    let mut f = ZERO;
-                    let mut tq = ZERO;
-                    let ri = radius[i];
-                    for &e in &incidence[full_start[i] as usize..full_start[i + 1] as usize] {
-                        let s = &pairs[(e & !PARTNER_BIT) as usize];
-                        if e & PARTNER_BIT != 0 {
-                            f = [f[0] - s.force[0], f[1] - s.force[1], f[2] - s.force[2]];
-                        } else {
-                            f = [f[0] + s.force[0], f[1] + s.force[1], f[2] + s.force[2]];
-                        }
-                        tq = [tq[0] - ri * s.torque[0], tq[1] - ri * s.torque[1], tq[2] - ri * s.torque[2]];
-                    }
-                    if frozen[i] {
-                        f = ZERO;
-                        tq = ZERO;
-                    } else {
-                        let m = mass[i];
-                        f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-                        for (w, wall) in walls.iter().enumerate() {
-                            let ov = wall.apply(x[i], v[i], omega[i], ri, m, &mut wh[k * nw + w], &mut f, &mut tq, update, dt);
-                            if ov > 0.0 {
-                                let frac = ov / (2.0 * ri);
-                                if frac > worst.0 || (frac == worst.0 && ids[i] < worst.1 .0) {
-                                    worst = (frac, (ids[i], u64::MAX), worst.2);
-                                }
-                            }
-                        }
-                        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() && worst.2.is_none_or(|b| ids[i] < b) {
-                            worst.2 = Some(ids[i]);
-                        }
-                    }
-                    fc[k] = f;
-                    tc[k] = tq;
-                }
-                worst
+                body_forces_chunk(c * CHUNK, &view, walls, g, wh, fc, tc, update, dt)
             })
             .reduce(
                 || (0.0, (u64::MAX, u64::MAX), None),
                 |a, b| {
-                    let nonfinite = match (a.2, b.2) {
-                        (Some(x), Some(y)) => Some(x.min(y)),
-                        (x, None) => x,
-                        (None, y) => y,
-                    };
-                    if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) {
-                        (b.0, b.1, nonfinite)
-                    } else {
-                        (a.0, a.1, nonfinite)
-                    }
+                    let mut s = StepStats { max_overlap_fraction: a.0, max_overlap_ids: a.1, ..Default::default() };
+                    worse_overlap(&mut s, b.0, b.1);
+                    (s.max_overlap_fraction, s.max_overlap_ids, min_id(a.2, b.2))
                 },
             );
-        let mut stats = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
-        for s in &self.chunk_stats {
-            stats.contacts += s.contacts;
-            if s.max_overlap_fraction > stats.max_overlap_fraction
-                || (s.max_overlap_fraction == stats.max_overlap_fraction && s.max_overlap_ids < stats.max_overlap_ids)
-            {
-                stats.max_overlap_fraction = s.max_overlap_fraction;
-                stats.max_overlap_ids = s.max_overlap_ids;
-            }
-        }
-        if wall_stats.0 > stats.max_overlap_fraction {
-            stats.max_overlap_fraction = wall_stats.0;
-            stats.max_overlap_ids = wall_stats.1;
-        }
-        stats.nonfinite = wall_stats.2;
+        worse_overlap(&mut stats, frac, ids);
+        stats.nonfinite = nonfinite;
         self.stats = stats;
-        self.timers.lap(Phase::Walls, t1)
+        self.timers.lap(Phase::Walls, t2)
     }
 
     /// Ids of the locals in increasing order, as slots.
@@ -680,44 +627,288 @@ impl Simulation {
     }
 }
 
-/// One pair of the half list: writes its state and returns the overlap fraction when in
-/// contact.
-#[inline(always)]
-fn pair_force(
-    p: &Particles,
+
+/// Keeps the larger overlap (ties: the smaller ids; NaN counts as infinite).
+#[inline]
+fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
+    let frac = if frac.is_nan() { f64::INFINITY } else { frac };
+    if frac > s.max_overlap_fraction || (frac == s.max_overlap_fraction && frac > 0.0 && ids < s.max_overlap_ids) {
+        s.max_overlap_fraction = frac;
+        s.max_overlap_ids = ids;
+    }
+}
+
+/// The smaller of two optional ids.
+#[inline]
+fn min_id(a: Option<u64>, b: Option<u64>) -> Option<u64> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(x.min(y)),
+        (x, None) => x,
+        (None, y) => y,
+    }
+}
+
+/// `fix nve/sphere` initial integration of one chunk; returns its largest squared
+/// displacement since the last build.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn initial_integrate_chunk(
+    dt: f64,
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    xb: &[Vec3],
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> f64 {
+    let mut moved: f64 = 0.0;
+    for k in 0..x.len() {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (kick[k].linear, kick[k].angular);
+        for a in 0..3 {
+            v[k][a] += dtfm * f[k][a];
+            x[k][a] += dt * v[k][a];
+        }
+        for a in 0..3 {
+            w[k][a] += dtirotate * t[k][a];
+        }
+        let d = [x[k][0] - xb[k][0], x[k][1] - xb[k][1], x[k][2] - xb[k][2]];
+        moved = moved.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    }
+    moved
+}
+
+/// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
+/// with a non-finite state.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn final_integrate_chunk(
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    x: &[Vec3],
+    id: &[u64],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> Option<u64> {
+    let mut bad: Option<u64> = None;
+    for k in 0..v.len() {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (kick[k].linear, kick[k].angular);
+        for a in 0..3 {
+            v[k][a] += dtfm * f[k][a];
+        }
+        for a in 0..3 {
+            w[k][a] += dtirotate * t[k][a];
+        }
+        let s = x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
+        if !s.is_finite() {
+            bad = min_id(bad, Some(id[k]));
+        }
+    }
+    bad
+}
+
+/// The pair lists the kernel reads.
+struct Rows<'a> {
+    pair_start: &'a [u32],
+    partner: &'a [u32],
+    partner_id: &'a [u64],
+    statics: &'a [PairStatic],
+    partner_pos: &'a [u32],
+}
+
+/// The particle state the kernel reads.
+struct KernelView<'a> {
+    x: &'a [Vec3],
+    v: &'a [Vec3],
+    omega: &'a [Vec3],
+    shift: &'a [Vec3],
+    id: &'a [u64],
+}
+
+/// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
+/// owner, the force and torque of its higher-id partners summed in id order into `fc`,
+/// `tc`, and every pair's `(F, t)` written to `lower` for its partner. Returns the chunk's
+/// contact count and largest overlap.
+///
+/// # Safety
+/// `lower` entries of this chunk's pairs must not be written by any concurrent call.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pair_rows_chunk(
+    p: &KernelView,
     table: &ContactTable,
-    i: usize,
-    j: usize,
-    ps: &mut PairState,
+    rows: &Rows,
+    first: usize,
+    hist: &mut [Vec3],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    touching: &mut Vec<u32>,
     update: bool,
     dt: f64,
-) -> Option<f64> {
-    // the owner has the lower id: this is the canonical separation
-    let (xi, xj, si, sj) = (p.x[i], p.x[j], p.shift[i], p.shift[j]);
-    let dx = [
-        (xi[0] - xj[0]) - (sj[0] - si[0]),
-        (xi[1] - xj[1]) - (sj[1] - si[1]),
-        (xi[2] - xj[2]) - (sj[2] - si[2]),
-    ];
-    let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-    let (radi, radj) = (p.radius[i], p.radius[j]);
-    let radsum = radi + radj;
-    if rsq >= radsum * radsum {
-        *ps = PairState::default();
-        return None;
+) -> StepStats {
+    let mut st = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+    let mut worst_overlap = 0.0f64;
+    let p0 = rows.pair_start[first] as usize;
+    let p1 = rows.pair_start[first + fc.len()] as usize;
+    // Pass 1, branch-free: which pairs touch. Pairs apart get zero history and force
+    // (LAMMPS resets the shear history of a pair that stops touching).
+    touching.clear();
+    touching.resize(p1 - p0 + 1, 0);
+    let mut n_touch = 0usize;
+    for k in 0..fc.len() {
+        let i = first + k;
+        fc[k] = ZERO;
+        tc[k] = ZERO;
+        for q in rows.pair_start[i] as usize..rows.pair_start[i + 1] as usize {
+            let ps = &rows.statics[q];
+            let dx = pair_separation(p, i, rows.partner[q] as usize, ps.ghost);
+            let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let radsum = ps.radi + ps.radj;
+            touching[n_touch] = q as u32;
+            let hit = rsq < radsum * radsum;
+            n_touch += hit as usize;
+            if !hit {
+                hist[q - p0] = ZERO;
+                *lower.get_mut(rows.partner_pos[q] as usize) = PairForce::default();
+            }
+        }
     }
-    let meff = effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]);
-    let g = ContactGeometry::pair(dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, meff);
-    let params = table.get(p.kind[i], p.kind[j]);
-    let polyhertz = match params.model {
-        // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
-        ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
-        _ => 1.0,
-    };
-    let (f, t) = params.force(&g, polyhertz, &mut ps.history, update, dt);
-    ps.force = f;
-    ps.torque = t;
-    Some(g.overlap / (2.0 * radi.min(radj)))
+    // Pass 2: the contact law for the touching pairs, in row order.
+    let mut k = 0usize;
+    for &q in &touching[..n_touch] {
+        let q = q as usize;
+        while rows.pair_start[first + k + 1] as usize <= q {
+            k += 1;
+        }
+        let i = first + k;
+        let j = rows.partner[q] as usize;
+        let ps = &rows.statics[q];
+        // the owner has the lower id: this is the canonical separation
+        let dx = pair_separation(p, i, j, ps.ghost);
+        let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let (radi, radj) = (ps.radi, ps.radj);
+        let radsum = radi + radj;
+        let g = ContactGeometry::pair(dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff);
+        let params = &table.params[ps.law as usize];
+        let polyhertz = match params.model {
+            // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
+            ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
+            _ => 1.0,
+        };
+        let (f, t) = params.force(&g, polyhertz, &mut hist[q - p0], update, dt);
+        fc[k] = [fc[k][0] + f[0], fc[k][1] + f[1], fc[k][2] + f[2]];
+        tc[k] = [tc[k][0] - radi * t[0], tc[k][1] - radi * t[1], tc[k][2] - radi * t[2]];
+        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce { force: f, torque: t };
+        // overlap relative to the smaller diameter, tracked without a division per contact
+        if g.overlap > worst_overlap * 2.0 * radi.min(radj) || g.overlap.is_nan() {
+            let frac = g.overlap / (2.0 * radi.min(radj));
+            worst_overlap = worst_overlap.max(frac);
+            worse_overlap(&mut st, frac, (p.id[i], rows.partner_id[q]));
+        }
+    }
+    st.contacts = n_touch;
+    st
+}
+
+/// The canonical separation of a pair whose owner `i` has the lower id:
+/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals.
+#[inline(always)]
+fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
+    let (xi, xj) = (p.x[i], p.x[j]);
+    let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
+    if ghost {
+        let (si, sj) = (p.shift[i], p.shift[j]);
+        [dx[0] - (sj[0] - si[0]), dx[1] - (sj[1] - si[1]), dx[2] - (sj[2] - si[2])]
+    } else {
+        dx
+    }
+}
+
+/// Adds to each particle of a chunk what its lower-id partners wrote for it (`-F`,
+/// `-R t`), in increasing id.
+#[inline(never)]
+fn gather_chunk(
+    first: usize,
+    full_start: &[u32],
+    pair_start: &[u32],
+    lower: &[PairForce],
+    radius: &[f64],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+) {
+    for k in 0..fc.len() {
+        let i = first + k;
+        let (mut f, mut tq) = (fc[k], tc[k]);
+        let ri = radius[i];
+        let (s, e) = ((full_start[i] - pair_start[i]) as usize, (full_start[i + 1] - pair_start[i + 1]) as usize);
+        for l in &lower[s..e] {
+            f = [f[0] - l.force[0], f[1] - l.force[1], f[2] - l.force[2]];
+            tq = [tq[0] - ri * l.torque[0], tq[1] - ri * l.torque[1], tq[2] - ri * l.torque[2]];
+        }
+        fc[k] = f;
+        tc[k] = tq;
+    }
+}
+
+struct WallView<'a> {
+    radius: &'a [f64],
+    mass: &'a [f64],
+    frozen: &'a [bool],
+    x: &'a [Vec3],
+    v: &'a [Vec3],
+    omega: &'a [Vec3],
+    id: &'a [u64],
+}
+
+/// Gravity, walls (in order) and freezing for one chunk of particles; returns the largest
+/// wall overlap and the smallest id with a non-finite force.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn body_forces_chunk(
+    first: usize,
+    p: &WallView,
+    walls: &[crate::wall::Wall],
+    g: Vec3,
+    wh: &mut [Vec3],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    update: bool,
+    dt: f64,
+) -> (f64, (u64, u64), Option<u64>) {
+    let nw = walls.len();
+    let mut worst = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+    let mut bad = None;
+    for k in 0..fc.len() {
+        let i = first + k;
+        if p.frozen[i] {
+            fc[k] = ZERO;
+            tc[k] = ZERO;
+            continue;
+        }
+        let (m, ri) = (p.mass[i], p.radius[i]);
+        let (f, tq) = (&mut fc[k], &mut tc[k]);
+        *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
+        for (w, wall) in walls.iter().enumerate() {
+            let ov = wall.apply(p.x[i], p.v[i], p.omega[i], ri, m, &mut wh[k * nw + w], f, tq, update, dt);
+            if ov > 0.0 {
+                worse_overlap(&mut worst, ov / (2.0 * ri), (p.id[i], u64::MAX));
+            }
+        }
+        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
+            bad = min_id(bad, Some(p.id[i]));
+        }
+    }
+    (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
 }
 
 /// FNV-1a, 64 bit.

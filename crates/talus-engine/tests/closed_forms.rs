@@ -117,7 +117,7 @@ fn energy_is_conserved_without_damping_or_friction() {
         let mut u = 0.0;
         for q in 0..sim.neighbor.n_pairs() {
             let (i, j) = (sim.neighbor.owner[q] as usize, sim.neighbor.partner[q] as usize);
-            let d = talus_engine::neighbor::canonical_separation(p, i, j);
+            let d = talus_engine::neighbor::separation(p, i, j);
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let delta = p.radius[i] + p.radius[j] - r;
             if delta > 0.0 {

@@ -11,16 +11,7 @@ pub fn read_text(path: &Path) -> Result<String> {
     File::open(path)
         .and_then(|f| BufReader::new(f).read_to_end(&mut raw))
         .map_err(|e| FormatError::io(path, e))?;
-    let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(&raw[..])
-            .read_to_end(&mut out)
-            .map_err(|e| FormatError::io(path, e))?;
-        out
-    } else {
-        raw
-    };
-    String::from_utf8(bytes).map_err(|e| FormatError::parse(path, 0, format!("not UTF-8 text: {e}")))
+    text_from_bytes(path, &raw)
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, then renamed
@@ -43,4 +34,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
         FormatError::io(path, e)
     })
+}
+
+/// Decodes text that may be gzip-compressed (by magic bytes); `name` is used in messages.
+pub fn text_from_bytes(name: &Path, raw: &[u8]) -> Result<String> {
+    let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
+        let mut out = Vec::new();
+        flate2::read::MultiGzDecoder::new(raw).read_to_end(&mut out).map_err(|e| FormatError::io(name, e))?;
+        out
+    } else {
+        raw.to_vec()
+    };
+    String::from_utf8(bytes).map_err(|e| FormatError::parse(name, 0, format!("not UTF-8 text: {e}")))
 }

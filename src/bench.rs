@@ -1,0 +1,150 @@
+//! `talus bench`: the heap benchmark of `tests/data/lammps/bench/` (the LAMMPS input
+//! `in.bench` run by Talus with the same physics) and a scaling benchmark on larger beds.
+
+use crate::lammps_io::particles_from_data;
+use std::path::Path;
+use std::time::Instant;
+use talus_engine::{ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall, WallSide};
+use talus_formats::io::text_from_bytes;
+use talus_formats::lammps::LammpsData;
+
+/// The flowing-heap snapshot of the LAMMPS benchmark (35,506 spheres), embedded.
+pub const HEAP_SNAPSHOT: &[u8] = include_bytes!("../tests/data/lammps/bench/heap_snapshot.data.gz");
+
+/// Mobile kinetic energy after 2000 steps in LAMMPS' `log.np1`.
+pub const LAMMPS_KE_2000: f64 = 8805.7998;
+
+/// The snapshot as a data file.
+pub fn heap_snapshot() -> LammpsData {
+    let name = Path::new("heap_snapshot.data.gz");
+    let text = text_from_bytes(name, HEAP_SNAPSHOT).expect("embedded snapshot decodes");
+    LammpsData::parse(name, &text).expect("embedded snapshot parses")
+}
+
+/// `in.bench` as a simulation: the box lengthened to 13 cm in x, periodic in y, frozen
+/// type-1 base, floor and left `wall/gran` walls, the paper's `gran/hertz/history` law,
+/// dt = 1e-5 s, skin 0.01 cm, gravity 981 cm/s^2. `copies_y` tiles the snapshot along its
+/// periodic width to make a bigger bed (1 = the benchmark itself).
+pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
+    let data = heap_snapshot();
+    let law = ContactParams::paper_cgs();
+    let ly = data.hi[1] - data.lo[1];
+    let domain = Domain {
+        lo: data.lo,
+        hi: [13.0, data.lo[1] + ly * copies_y as f64, data.hi[2]],
+        periodic: [false, true, false],
+        walls: vec![
+            Wall { axis: 2, position: 0.0, side: WallSide::Above, params: law },
+            Wall { axis: 0, position: 0.0, side: WallSide::Above, params: law },
+        ],
+        outflow: vec![],
+    };
+    let mut cfg = SimConfig::new(domain, ContactTable::uniform(2, law), 1e-5, 0.01);
+    cfg.gravity = [0.0, 0.0, -981.0];
+    if let Ok(v) = std::env::var("TALUS_SKIN") {
+        cfg.skin = v.parse().expect("TALUS_SKIN");
+    }
+    if let Ok(v) = std::env::var("TALUS_SORT_EVERY") {
+        cfg.sort_every = v.parse().expect("TALUS_SORT_EVERY");
+    }
+    let base = particles_from_data(&data, &[1]);
+    let max_id = base.iter().map(|p| p.id).max().unwrap_or(0);
+    let mut all: Vec<ParticleInit> = Vec::with_capacity(base.len() * copies_y);
+    for c in 0..copies_y {
+        for p in &base {
+            let mut q = p.clone();
+            q.id = p.id + c as u64 * (max_id + 1);
+            q.x[1] += c as f64 * ly;
+            all.push(q);
+        }
+    }
+    Simulation::new(cfg, &all)
+}
+
+/// What one benchmark run measured.
+#[derive(Debug, Clone)]
+pub struct BenchResult {
+    /// Particles.
+    pub particles: usize,
+    /// Steps timed.
+    pub steps: u64,
+    /// Threads used.
+    pub threads: usize,
+    /// Seconds for set-up (first list build and force evaluation).
+    pub setup_s: f64,
+    /// Seconds for the timed steps.
+    pub run_s: f64,
+    /// Per-phase seconds of the timed steps.
+    pub phases: Timers,
+    /// Neighbour builds during the timed steps.
+    pub builds: u64,
+    /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence).
+    pub build_parts: [f64; 5],
+    /// Pairs in the half list at the end.
+    pub pairs: usize,
+    /// Contacts at the end.
+    pub contacts: usize,
+    /// Mobile translational kinetic energy at the end.
+    pub kinetic_energy: f64,
+    /// State checksum at the end.
+    pub checksum: u64,
+}
+
+impl BenchResult {
+    /// Particle-steps per second of the timed steps.
+    pub fn rate(&self) -> f64 {
+        self.particles as f64 * self.steps as f64 / self.run_s
+    }
+}
+
+/// Runs `steps` steps of a simulation and measures them.
+pub fn run_bench(mut sim: Simulation, steps: u64) -> BenchResult {
+    let t0 = Instant::now();
+    sim.setup();
+    let setup_s = t0.elapsed().as_secs_f64();
+    let timers0 = sim.timers;
+    let builds0 = sim.neighbor.builds;
+    let parts0 = sim.neighbor.build_seconds;
+    let t1 = Instant::now();
+    sim.run(steps);
+    let run_s = t1.elapsed().as_secs_f64();
+    BenchResult {
+        particles: sim.particles.len(),
+        steps,
+        threads: rayon::current_num_threads(),
+        setup_s,
+        run_s,
+        phases: sim.timers.since(&timers0),
+        builds: sim.neighbor.builds - builds0,
+        build_parts: std::array::from_fn(|k| sim.neighbor.build_seconds[k] - parts0[k]),
+        pairs: sim.neighbor.n_pairs(),
+        contacts: sim.stats.contacts,
+        kinetic_energy: sim.kinetic_energy().0,
+        checksum: sim.checksum(),
+    }
+}
+
+/// The report printed by `talus bench`.
+pub fn report(name: &str, r: &BenchResult) -> String {
+    let mut s = String::new();
+    use std::fmt::Write;
+    let _ = writeln!(s, "talus bench {name}: {} particles, {} steps, {} threads", r.particles, r.steps, r.threads);
+    let _ = writeln!(s, "setup: {:.3} s; steps: {:.3} s", r.setup_s, r.run_s);
+    let _ = writeln!(s, "particle-steps per second: {:.4e}", r.rate());
+    let _ = writeln!(s, "time per particle-step: {:.1} ns", 1e9 * r.run_s / (r.particles as f64 * r.steps as f64));
+    let total = r.phases.total().max(1e-300);
+    let _ = write!(s, "phases:");
+    for (n, t) in r.phases.named() {
+        let _ = write!(s, " {n} {t:.3} s ({:.1}%)", 100.0 * t / total);
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s",
+        r.build_parts[0], r.build_parts[1], r.build_parts[2], r.build_parts[3], r.build_parts[4]
+    );
+    let _ = writeln!(s, "neighbour builds: {}; pairs in half list: {}; contacts: {}", r.builds, r.pairs, r.contacts);
+    let _ = writeln!(s, "mobile kinetic energy: {:.7}", r.kinetic_energy);
+    let _ = write!(s, "state checksum: {:016x}", r.checksum);
+    s
+}
