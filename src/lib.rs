@@ -6,5 +6,14 @@
 
 #![warn(missing_docs)]
 
+pub mod base;
 pub mod bench;
+pub mod contact_report;
+pub mod insert;
 pub mod lammps_io;
+pub mod output;
+pub mod placement;
+pub mod rng;
+pub mod run;
+pub mod scenario;
+pub mod sizes;

@@ -1,22 +1,65 @@
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use talus::run::{RunOptions, RunOutcome};
+
+/// The scenario `talus` runs with no arguments: the small heap of examples/heap-quick.toml.
+const QUICK_SCENARIO: &str = include_str!("../examples/heap-quick.toml");
 
 #[derive(Parser)]
-#[command(name = "talus", version, about = "DEM simulator and rheology toolkit for granular surface flows")]
+#[command(
+    name = "talus",
+    version,
+    about = "DEM simulator and rheology toolkit for granular surface flows",
+    long_about = "DEM simulator and rheology toolkit for granular surface flows.\n\nWith no command, runs the small heap (examples/heap-quick.toml) into runs/heap-quick and analyses it."
+)]
 struct Cli {
+    /// Worker threads (default: all cores)
+    #[arg(long, global = true)]
+    threads: Option<usize>,
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a scenario file
+    Run {
+        /// The scenario (TOML)
+        scenario: PathBuf,
+        /// Run directory (default runs/<name>)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue the run directory from its last checkpoint
+        #[arg(long)]
+        resume: bool,
+        /// Replace an existing run directory
+        #[arg(long)]
+        force: bool,
+        /// Stop after this step (counted from the start of the run) and write a checkpoint
+        #[arg(long)]
+        stop_after_steps: Option<u64>,
+        /// Checkpoint interval in steps (overrides output.checkpoint_every)
+        #[arg(long)]
+        checkpoint_every_steps: Option<u64>,
+        /// Plain log lines instead of a progress bar
+        #[arg(long)]
+        no_progress: bool,
+        /// Only errors and the final lines
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Contact time, restitution, overlap and steps per contact of every law of a scenario
+    Contact {
+        /// The scenario (TOML)
+        scenario: PathBuf,
+    },
     /// Benchmarks: `heap` (the LAMMPS heap benchmark) or `bed` (scaling on tiled beds)
     Bench {
         /// `heap` or `bed`
         case: String,
-        /// Worker threads (default: all cores)
-        #[arg(long)]
-        threads: Option<usize>,
         /// Steps to time
         #[arg(long, default_value_t = 2000)]
         steps: u64,
@@ -28,8 +71,17 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+    // The whole command runs inside the pool, so the engine's parallel loops start from a
+    // worker thread (no hand-off from the main thread at every loop of every step).
+    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cli.threads.unwrap_or(0)).build() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: --threads: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match pool.install(|| dispatch(cli.command)) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -37,12 +89,76 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
-        Command::Bench { case, threads, steps, copies } => {
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new().num_threads(n).build_global()?;
+fn interrupt_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    let _ = ctrlc::set_handler(move || {
+        if f.swap(true, Ordering::SeqCst) {
+            // a second Ctrl-C: stop now
+            std::process::exit(130);
+        }
+    });
+    flag
+}
+
+fn report(outcome: RunOutcome) -> ExitCode {
+    match outcome {
+        RunOutcome::Finished { checksum, step } => {
+            println!("finished at step {step}");
+            println!("state checksum: {checksum:016x}");
+            ExitCode::SUCCESS
+        }
+        RunOutcome::Stopped { checksum, step } => {
+            println!("stopped at step {step} (resume with --resume)");
+            println!("state checksum: {checksum:016x}");
+            ExitCode::SUCCESS
+        }
+        RunOutcome::Interrupted { checksum, step } => {
+            println!("interrupted at step {step}; checkpoint written (resume with --resume)");
+            println!("state checksum: {checksum:016x}");
+            ExitCode::from(130)
+        }
+        RunOutcome::BlowUp(b) => {
+            eprintln!("error: {b}");
+            ExitCode::from(3)
+        }
+    }
+}
+
+fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
+    match command {
+        None => {
+            // the quick start: the embedded small heap, then its analysis
+            let path = PathBuf::from("examples/heap-quick.toml");
+            let loaded = talus::scenario::load_str(&path, QUICK_SCENARIO)?;
+            let out = PathBuf::from("runs").join(&loaded.name);
+            let opts = RunOptions { out: Some(out.clone()), resume: out.join("scenario.toml").exists(), ..Default::default() };
+            eprintln!("running the small heap ({}) into {}", path.display(), out.display());
+            let code = report(talus::run::run(&loaded, &opts, interrupt_flag())?);
+            Ok(code)
+        }
+        Some(Command::Run { scenario, out, resume, force, stop_after_steps, checkpoint_every_steps, no_progress, quiet }) => {
+            let loaded = talus::scenario::load(&scenario)?;
+            for w in &loaded.warnings {
+                eprintln!("warning: {w}");
             }
+            let opts = RunOptions {
+                out,
+                resume,
+                force,
+                stop_after_steps,
+                checkpoint_every_steps,
+                progress: if no_progress { Some(false) } else { None },
+                quiet,
+            };
+            Ok(report(talus::run::run(&loaded, &opts, interrupt_flag())?))
+        }
+        Some(Command::Contact { scenario }) => {
+            let loaded = talus::scenario::load(&scenario)?;
+            print!("{}", talus::contact_report::scenario_report(&loaded));
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Bench { case, steps, copies }) => {
             let copies = match case.as_str() {
                 "heap" => 1,
                 "bed" => copies,
@@ -52,12 +168,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let r = talus::bench::run_bench(sim, steps);
             println!("{}", talus::bench::report(&case, &r));
             if case == "heap" && steps == 2000 {
-                println!(
-                    "LAMMPS (tests/data/lammps/bench/log.np1) mobile kinetic energy at step 2000: {}",
-                    talus::bench::LAMMPS_KE_2000
-                );
+                println!("LAMMPS (tests/data/lammps/bench/log.np1) mobile kinetic energy at step 2000: {}", talus::bench::LAMMPS_KE_2000);
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

@@ -175,6 +175,8 @@ pub struct Simulation {
     pub stats: StepStats,
     pending_insert: Vec<ParticleInit>,
     pending_delete: Vec<u64>,
+    /// Set by [`Simulation::request_rebuild`]: rebuild the lists at the next step.
+    pub(crate) rebuild_requested: bool,
     r_max: f64,
     ready: bool,
     restored: bool,
@@ -209,6 +211,7 @@ impl Simulation {
             stats: StepStats::default(),
             pending_insert: Vec::new(),
             pending_delete: Vec::new(),
+            rebuild_requested: false,
             r_max: 0.0,
             ready: false,
             restored: false,
@@ -321,7 +324,11 @@ impl Simulation {
         let moved = self.initial_integrate();
         let t1 = self.timers.lap(Phase::Integrate, t0);
         let half_skin = 0.5 * self.config.skin;
-        let t2 = if moved > half_skin * half_skin || !self.pending_insert.is_empty() || !self.pending_delete.is_empty() {
+        let t2 = if moved > half_skin * half_skin
+            || !self.pending_insert.is_empty()
+            || !self.pending_delete.is_empty()
+            || std::mem::take(&mut self.rebuild_requested)
+        {
             self.rebuild();
             self.timers.lap(Phase::Neighbor, t1)
         } else {

@@ -9,5 +9,7 @@
 pub mod error;
 pub mod io;
 pub mod lammps;
+pub mod samples;
+pub mod vtu;
 
 pub use error::{FormatError, Result};
