@@ -142,6 +142,11 @@ pub fn step(
             break;
         };
         placement.add(x, rad);
+        let mut v = v;
+        if spec.fall_from_top {
+            // LAMMPS fix_pour.cpp: vz = -sqrt(vz0^2 + 2 g (hi - z))
+            v[2] = -(v[2] * v[2] + 2.0 * g * (r.hi[2] - x[2])).sqrt();
+        }
         sim.insert(ParticleInit { id: *next_id, kind: kind as u32, radius: rad, mass: m, x, v, omega: [0.0; 3], frozen: false });
         *next_id += 1;
         st.inserted += 1;

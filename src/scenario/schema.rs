@@ -355,6 +355,11 @@ pub struct InserterSpec {
     pub volume_fraction: Option<f64>,
     /// Velocity of inserted particles (length/time; default 0).
     pub velocity: Option<[f64; 3]>,
+    /// LAMMPS `fix pour` semantics: a particle placed a height `s` below the top of the
+    /// region gets the downward speed it would have after falling `s` from the top with
+    /// the given velocity, `v_z = -sqrt(v_z0^2 + 2 g s)` (default false).
+    #[serde(default)]
+    pub fall_from_top: bool,
     /// Insertion interval in steps (default 100 for `mass_rate`; for `volume_fraction`
     /// the fall time through the region, as `fix pour`).
     pub every: Option<u64>,
