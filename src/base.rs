@@ -24,10 +24,21 @@ pub fn build_base(loaded: &Loaded, first_id: u64) -> Vec<ParticleInit> {
     let coverage = b.coverage.unwrap_or(0.5);
     let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
     let mut rng = Rng::new(b.seed.unwrap_or(1));
-    let periodic_y = d.periodic.iter().any(|a| a.index() == 1) && !d.side_walls && lo[1] <= d.lo[1] && hi[1] >= d.hi[1];
+    let periodic_y = d.periodic.iter().any(|a| a.index() == 1)
+        && !d.side_walls
+        && lo[1] <= d.lo[1]
+        && hi[1] >= d.hi[1];
     let mut placement = Placement::default();
-    placement.reset(b.size.max_diameter(), [None, periodic_y.then(|| (d.lo[1], d.hi[1] - d.lo[1])), None]);
-    let floor = d.walls.iter().filter(|w| w.axis.index() == 2).map(|w| w.position).fold(d.lo[2], f64::max);
+    placement.reset(
+        b.size.max_diameter(),
+        [None, periodic_y.then(|| (d.lo[1], d.hi[1] - d.lo[1])), None],
+    );
+    let floor = d
+        .walls
+        .iter()
+        .filter(|w| w.axis.index() == 2)
+        .map(|w| w.position)
+        .fold(d.lo[2], f64::max);
     let mut out = Vec::new();
     let mut covered = 0.0;
     let mut misses = 0u64;
@@ -35,7 +46,11 @@ pub fn build_base(loaded: &Loaded, first_id: u64) -> Vec<ParticleInit> {
     while covered < coverage * area && misses < 100_000 {
         let r = 0.5 * next;
         let x = rng.range(lo[0] + r, hi[0] - r);
-        let y = if periodic_y { rng.range(d.lo[1], d.hi[1]) } else { rng.range(lo[1] + r, hi[1] - r) };
+        let y = if periodic_y {
+            rng.range(d.lo[1], d.hi[1])
+        } else {
+            rng.range(lo[1] + r, hi[1] - r)
+        };
         let pos = [x, y, floor + r];
         if placement.fits(pos, r, 1e-9 * next) {
             placement.add(pos, r);

@@ -4,7 +4,10 @@
 use crate::lammps_io::particles_from_data;
 use std::path::Path;
 use std::time::Instant;
-use talus_engine::{ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall, WallSide};
+use talus_engine::{
+    ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall,
+    WallSide,
+};
 use talus_formats::io::text_from_bytes;
 use talus_formats::lammps::LammpsData;
 
@@ -21,6 +24,26 @@ pub fn heap_snapshot() -> LammpsData {
     LammpsData::parse(name, &text).expect("embedded snapshot parses")
 }
 
+/// A bed of about `n` particles for the scaling benchmark: the snapshot tiled along its
+/// periodic width as often as needed, then cut at the x below which `n` particles lie
+/// (the cut face flows out over the lengthened box during the run).
+pub fn bed_simulation(n: usize) -> Simulation {
+    let copies = n.div_ceil(HEAP_SNAPSHOT_PARTICLES).max(1);
+    let mut sim = heap_bench_simulation(copies);
+    let p = &sim.particles;
+    let mut xs: Vec<f64> = (0..p.len()).map(|s| p.x[s][0]).collect();
+    if n < xs.len() {
+        xs.sort_by(f64::total_cmp);
+        let cut = xs[n];
+        let keep: Vec<ParticleInit> = (0..p.len()).filter(|&s| p.x[s][0] < cut).map(|s| p.get(s)).collect();
+        sim = Simulation::new(sim.config.clone(), &keep);
+    }
+    sim
+}
+
+/// Spheres in the benchmark snapshot.
+pub const HEAP_SNAPSHOT_PARTICLES: usize = 35_506;
+
 /// `in.bench` as a simulation: the box lengthened to 13 cm in x, periodic in y, frozen
 /// type-1 base, floor and left `wall/gran` walls, the paper's `gran/hertz/history` law,
 /// dt = 1e-5 s, skin 0.01 cm, gravity 981 cm/s^2. `copies_y` tiles the snapshot along its
@@ -34,8 +57,18 @@ pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
         hi: [13.0, data.lo[1] + ly * copies_y as f64, data.hi[2]],
         periodic: [false, true, false],
         walls: vec![
-            Wall { axis: 2, position: 0.0, side: WallSide::Above, params: law },
-            Wall { axis: 0, position: 0.0, side: WallSide::Above, params: law },
+            Wall {
+                axis: 2,
+                position: 0.0,
+                side: WallSide::Above,
+                params: law,
+            },
+            Wall {
+                axis: 0,
+                position: 0.0,
+                side: WallSide::Above,
+                params: law,
+            },
         ],
         outflow: vec![],
     };
@@ -88,6 +121,10 @@ pub struct BenchResult {
     pub kinetic_energy: f64,
     /// State checksum at the end.
     pub checksum: u64,
+    /// Heap allocations during the second half of the timed steps (steady state).
+    pub steady_allocations: Option<u64>,
+    /// Heap bytes in use after set-up, per particle.
+    pub bytes_per_particle: Option<f64>,
 }
 
 impl BenchResult {
@@ -97,16 +134,25 @@ impl BenchResult {
     }
 }
 
+/// Heap counters a benchmark can read (allocations so far, live bytes); the binary installs
+/// a counting allocator and passes its readers.
+pub type HeapCounters = (fn() -> u64, fn() -> i64);
+
 /// Runs `steps` steps of a simulation and measures them.
-pub fn run_bench(mut sim: Simulation, steps: u64) -> BenchResult {
+pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) -> BenchResult {
+    let bytes_before = heap.map(|h| (h.1)());
     let t0 = Instant::now();
     sim.setup();
     let setup_s = t0.elapsed().as_secs_f64();
+    let bytes_per_particle = heap.zip(bytes_before).map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
     let timers0 = sim.timers;
     let builds0 = sim.neighbor.builds;
     let parts0 = sim.neighbor.build_seconds;
     let t1 = Instant::now();
-    sim.run(steps);
+    sim.run(steps / 2);
+    let allocs_mid = heap.map(|h| (h.0)());
+    sim.run(steps - steps / 2);
+    let steady_allocations = heap.zip(allocs_mid).map(|(h, a)| (h.0)() - a);
     let run_s = t1.elapsed().as_secs_f64();
     BenchResult {
         particles: sim.particles.len(),
@@ -121,6 +167,8 @@ pub fn run_bench(mut sim: Simulation, steps: u64) -> BenchResult {
         contacts: sim.stats.contacts,
         kinetic_energy: sim.kinetic_energy().0,
         checksum: sim.checksum(),
+        steady_allocations,
+        bytes_per_particle,
     }
 }
 
@@ -128,10 +176,18 @@ pub fn run_bench(mut sim: Simulation, steps: u64) -> BenchResult {
 pub fn report(name: &str, r: &BenchResult) -> String {
     let mut s = String::new();
     use std::fmt::Write;
-    let _ = writeln!(s, "talus bench {name}: {} particles, {} steps, {} threads", r.particles, r.steps, r.threads);
+    let _ = writeln!(
+        s,
+        "talus bench {name}: {} particles, {} steps, {} threads",
+        r.particles, r.steps, r.threads
+    );
     let _ = writeln!(s, "setup: {:.3} s; steps: {:.3} s", r.setup_s, r.run_s);
     let _ = writeln!(s, "particle-steps per second: {:.4e}", r.rate());
-    let _ = writeln!(s, "time per particle-step: {:.1} ns", 1e9 * r.run_s / (r.particles as f64 * r.steps as f64));
+    let _ = writeln!(
+        s,
+        "time per particle-step: {:.1} ns",
+        1e9 * r.run_s / (r.particles as f64 * r.steps as f64)
+    );
     let total = r.phases.total().max(1e-300);
     let _ = write!(s, "phases:");
     for (n, t) in r.phases.named() {
@@ -143,7 +199,14 @@ pub fn report(name: &str, r: &BenchResult) -> String {
         "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s",
         r.build_parts[0], r.build_parts[1], r.build_parts[2], r.build_parts[3], r.build_parts[4]
     );
-    let _ = writeln!(s, "neighbour builds: {}; pairs in half list: {}; contacts: {}", r.builds, r.pairs, r.contacts);
+    let _ = writeln!(
+        s,
+        "neighbour builds: {}; pairs in half list: {}; contacts: {}",
+        r.builds, r.pairs, r.contacts
+    );
+    if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
+        let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);
+    }
     let _ = writeln!(s, "mobile kinetic energy: {:.7}", r.kinetic_energy);
     let _ = write!(s, "state checksum: {:016x}", r.checksum);
     s

@@ -2,7 +2,10 @@
 //! integrating the binary collision with the engine itself: contact time, restitution at
 //! three impact speeds, static overlap under a load, steps per contact.
 
-use talus_engine::{ContactModel, ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall, WallSide};
+use talus_engine::{
+    ContactModel, ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall,
+    WallSide,
+};
 
 /// One side of a collision: a sphere of `radius` and `mass`, or a wall (`None`).
 #[derive(Clone, Copy, Debug)]
@@ -29,12 +32,17 @@ pub struct Collision {
 /// Contact-time estimate from elastic theory (for choosing the integration step).
 pub fn contact_time_estimate(law: &ContactParams, a: Body, b: Option<Body>, speed: f64) -> f64 {
     let (reff, meff) = match b {
-        Some(b) => (a.radius * b.radius / (a.radius + b.radius), a.mass * b.mass / (a.mass + b.mass)),
+        Some(b) => (
+            a.radius * b.radius / (a.radius + b.radius),
+            a.mass * b.mass / (a.mass + b.mass),
+        ),
         None => (a.radius, a.mass),
     };
     match law.model {
         // LAMMPS Hertz: F = kn sqrt(R_eff) delta^(3/2); t_c = 2.94 (meff / k)^(2/5) v^(-1/5)
-        ContactModel::HertzHistory => 2.94 * (meff / (law.kn * reff.sqrt())).powf(0.4) * speed.max(1e-12).powf(-0.2),
+        ContactModel::HertzHistory => {
+            2.94 * (meff / (law.kn * reff.sqrt())).powf(0.4) * speed.max(1e-12).powf(-0.2)
+        }
         _ => std::f64::consts::PI * (meff / law.kn).sqrt(),
     }
 }
@@ -58,12 +66,33 @@ pub fn collide(law: &ContactParams, a: Body, b: Option<Body>, speed: f64) -> Col
                 omega: [0.0; 3],
                 frozen: false,
             };
-            let pb = ParticleInit { id: 2, radius: b.radius, mass: b.mass, x: [b.radius + gap, 0.0, 0.0], v: [-speed * a.mass / total, 0.0, 0.0], ..pa.clone() };
+            let pb = ParticleInit {
+                id: 2,
+                radius: b.radius,
+                mass: b.mass,
+                x: [b.radius + gap, 0.0, 0.0],
+                v: [-speed * a.mass / total, 0.0, 0.0],
+                ..pa.clone()
+            };
             let l = 10.0 * (a.radius + b.radius);
-            (Domain { lo: [-l; 3], hi: [l; 3], periodic: [false; 3], walls: vec![], outflow: vec![] }, vec![pa, pb])
+            (
+                Domain {
+                    lo: [-l; 3],
+                    hi: [l; 3],
+                    periodic: [false; 3],
+                    walls: vec![],
+                    outflow: vec![],
+                },
+                vec![pa, pb],
+            )
         }
         None => {
-            let wall = Wall { axis: 0, position: 0.0, side: WallSide::Above, params: *law };
+            let wall = Wall {
+                axis: 0,
+                position: 0.0,
+                side: WallSide::Above,
+                params: *law,
+            };
             let pa = ParticleInit {
                 id: 1,
                 kind: 0,
@@ -75,7 +104,16 @@ pub fn collide(law: &ContactParams, a: Body, b: Option<Body>, speed: f64) -> Col
                 frozen: false,
             };
             let l = 10.0 * a.radius;
-            (Domain { lo: [-l; 3], hi: [l; 3], periodic: [false; 3], walls: vec![wall], outflow: vec![] }, vec![pa])
+            (
+                Domain {
+                    lo: [-l; 3],
+                    hi: [l; 3],
+                    periodic: [false; 3],
+                    walls: vec![wall],
+                    outflow: vec![],
+                },
+                vec![pa],
+            )
         }
     };
     let cfg = SimConfig::new(domain, ContactTable::uniform(1, *law), dt, 0.1 * a.radius);
@@ -114,7 +152,12 @@ pub fn collide(law: &ContactParams, a: Body, b: Option<Body>, speed: f64) -> Col
         (Some(s), Some(e)) => e - s,
         _ => f64::NAN,
     };
-    Collision { speed, contact_time, restitution: rel_speed(&sim) / speed, max_overlap_fraction: worst }
+    Collision {
+        speed,
+        contact_time,
+        restitution: rel_speed(&sim) / speed,
+        max_overlap_fraction: worst,
+    }
 }
 
 /// Static overlap under a normal load `force`, from the law's elastic part.
@@ -130,10 +173,27 @@ pub fn static_overlap(law: &ContactParams, a: Body, b: Option<Body>, force: f64)
 }
 
 /// The report for one pair (or a sphere and a wall when `b` is `None`).
-pub fn report_pair(title: &str, law: &ContactParams, a: Body, b: Option<Body>, dt: f64, speeds: [f64; 3], load: (f64, &str)) -> (String, f64) {
+pub fn report_pair(
+    title: &str,
+    law: &ContactParams,
+    a: Body,
+    b: Option<Body>,
+    dt: f64,
+    speeds: [f64; 3],
+    load: (f64, &str),
+) -> (String, f64) {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(s, "{title}: {} kn {:e} kt {:e} gamma_n {:e} gamma_t {:e} mu {}", law.model.name(), law.kn, law.kt, law.gamma_n, law.gamma_t, law.mu);
+    let _ = writeln!(
+        s,
+        "{title}: {} kn {:e} kt {:e} gamma_n {:e} gamma_t {:e} mu {}",
+        law.model.name(),
+        law.kn,
+        law.kt,
+        law.gamma_n,
+        law.gamma_t,
+        law.mu
+    );
     let mut fewest = f64::INFINITY;
     for v in speeds {
         let c = collide(law, a, b, v);
@@ -151,7 +211,14 @@ pub fn report_pair(title: &str, law: &ContactParams, a: Body, b: Option<Body>, d
     }
     let d = 2.0 * b.map_or(a.radius, |b| a.radius.min(b.radius));
     let ov = static_overlap(law, a, b, load.0);
-    let _ = writeln!(s, "  static overlap under {} ({:.4e}): {:.4e} = {:.2e} d", load.1, load.0, ov, ov / d);
+    let _ = writeln!(
+        s,
+        "  static overlap under {} ({:.4e}): {:.4e} = {:.2e} d",
+        load.1,
+        load.0,
+        ov,
+        ov / d
+    );
     (s, fewest)
 }
 
@@ -165,12 +232,19 @@ pub fn scenario_report(loaded: &crate::scenario::Loaded) -> String {
     let d = r.d_max;
     let h = (s.domain.hi[2] - s.domain.lo[2]).abs();
     // slow flow, a fall of ten diameters, a fall through the box
-    let speeds = [(g * d).sqrt(), (2.0 * g * 10.0 * d).sqrt(), (2.0 * g * h).sqrt()];
+    let speeds = [
+        (g * d).sqrt(),
+        (2.0 * g * 10.0 * d).sqrt(),
+        (2.0 * g * h).sqrt(),
+    ];
     let mut out = String::new();
     let _ = writeln!(out, "scenario {}: dt {dt:e}, largest diameter {d}, impact speeds {:.4} (sqrt(g d)), {:.4} (fall of 10 d), {:.4} (fall through the box)", loaded.name, speeds[0], speeds[1], speeds[2]);
     let body = |k: usize| {
         let rad = 0.5 * d;
-        Body { radius: rad, mass: talus_engine::ParticleInit::lammps_mass(rad, r.densities[k]) }
+        Body {
+            radius: rad,
+            mass: talus_engine::ParticleInit::lammps_mass(rad, r.densities[k]),
+        }
     };
     let mut fewest = f64::INFINITY;
     let n = r.materials.len();
@@ -178,18 +252,48 @@ pub fn scenario_report(loaded: &crate::scenario::Loaded) -> String {
         for b in a..n {
             let law = r.config.contacts.get(a as u32, b as u32);
             let load = 100.0 * body(a).mass * g;
-            let (t, f) = report_pair(&format!("{} - {}", r.materials[a], r.materials[b]), law, body(a), Some(body(b)), dt, speeds, (load, "100 particle weights"));
+            let (t, f) = report_pair(
+                &format!("{} - {}", r.materials[a], r.materials[b]),
+                law,
+                body(a),
+                Some(body(b)),
+                dt,
+                speeds,
+                (load, "100 particle weights"),
+            );
             out.push_str(&t);
             fewest = fewest.min(f);
         }
     }
     for (w, wall) in r.config.domain.walls.iter().enumerate() {
         let load = 100.0 * body(0).mass * g;
-        let title = format!("{} - wall {w} ({} = {}, {:?})", r.materials[0], ["x", "y", "z"][wall.axis], wall.position, wall.side);
-        let (t, f) = report_pair(&title, &wall.params, body(0), None, dt, speeds, (load, "100 particle weights"));
+        let title = format!(
+            "{} - wall {w} ({} = {}, {:?})",
+            r.materials[0],
+            ["x", "y", "z"][wall.axis],
+            wall.position,
+            wall.side
+        );
+        let (t, f) = report_pair(
+            &title,
+            &wall.params,
+            body(0),
+            None,
+            dt,
+            speeds,
+            (load, "100 particle weights"),
+        );
         out.push_str(&t);
         fewest = fewest.min(f);
     }
-    let _ = writeln!(out, "fewest steps per contact: {fewest:.0}{}", if fewest < 20.0 { " (WARNING: below 20; reduce dt)" } else { "" });
+    let _ = writeln!(
+        out,
+        "fewest steps per contact: {fewest:.0}{}",
+        if fewest < 20.0 {
+            " (WARNING: below 20; reduce dt)"
+        } else {
+            ""
+        }
+    );
     out
 }

@@ -90,7 +90,9 @@ pub fn step(
     let p = &sim.particles;
     for s in 0..p.len() {
         let x = p.x[s];
-        if (0..3).all(|a| periodic[a].is_some() || (x[a] > r.lo[a] - d_max && x[a] < r.hi[a] + d_max)) {
+        if (0..3)
+            .all(|a| periodic[a].is_some() || (x[a] > r.lo[a] - d_max && x[a] < r.hi[a] + d_max))
+        {
             placement.add(x, p.radius[s]);
         }
     }
@@ -99,10 +101,16 @@ pub fn step(
     }
     // how much to place now
     let (mut budget_mass, mut budget_count) = match (spec.mass_rate, spec.volume_fraction) {
-        (Some(rate), _) => (rate * st.active_steps as f64 * dt - st.inserted_mass, u64::MAX),
+        (Some(rate), _) => (
+            rate * st.active_steps as f64 * dt - st.inserted_mass,
+            u64::MAX,
+        ),
         (_, Some(phi)) => {
             let vol: f64 = (0..3).map(|a| r.hi[a] - r.lo[a]).product();
-            (f64::INFINITY, (phi * vol / mean_volume(&spec.size)).round() as u64)
+            (
+                f64::INFINITY,
+                (phi * vol / mean_volume(&spec.size)).round() as u64,
+            )
         }
         _ => unreachable!("validated"),
     };
@@ -147,7 +155,16 @@ pub fn step(
             // LAMMPS fix_pour.cpp: vz = -sqrt(vz0^2 + 2 g (hi - z))
             v[2] = -(v[2] * v[2] + 2.0 * g * (r.hi[2] - x[2])).sqrt();
         }
-        sim.insert(ParticleInit { id: *next_id, kind: kind as u32, radius: rad, mass: m, x, v, omega: [0.0; 3], frozen: false });
+        sim.insert(ParticleInit {
+            id: *next_id,
+            kind: kind as u32,
+            radius: rad,
+            mass: m,
+            x,
+            v,
+            omega: [0.0; 3],
+            frozen: false,
+        });
         *next_id += 1;
         st.inserted += 1;
         st.inserted_mass += m;

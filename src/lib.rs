@@ -6,6 +6,7 @@
 
 #![warn(missing_docs)]
 
+pub mod alloc_count;
 pub mod base;
 pub mod bench;
 pub mod contact_report;

@@ -5,6 +5,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use talus::run::{RunOptions, RunOutcome};
 
+#[global_allocator]
+static ALLOC: talus::alloc_count::Counting = talus::alloc_count::Counting;
+
 /// The scenario `talus` runs with no arguments: the small heap of examples/heap-quick.toml.
 const QUICK_SCENARIO: &str = include_str!("../examples/heap-quick.toml");
 
@@ -63,9 +66,9 @@ enum Command {
         /// Steps to time
         #[arg(long, default_value_t = 2000)]
         steps: u64,
-        /// For `bed`: copies of the heap snapshot tiled along y
-        #[arg(long, default_value_t = 1)]
-        copies: usize,
+        /// For `bed`: number of particles (the heap snapshot tiled along y and cut in x)
+        #[arg(long, default_value_t = 100_000)]
+        particles: usize,
     },
 }
 
@@ -73,7 +76,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // The whole command runs inside the pool, so the engine's parallel loops start from a
     // worker thread (no hand-off from the main thread at every loop of every step).
-    let pool = match rayon::ThreadPoolBuilder::new().num_threads(cli.threads.unwrap_or(0)).build() {
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.threads.unwrap_or(0))
+        .build()
+    {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: --threads: {e}");
@@ -132,12 +138,29 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
             let path = PathBuf::from("examples/heap-quick.toml");
             let loaded = talus::scenario::load_str(&path, QUICK_SCENARIO)?;
             let out = PathBuf::from("runs").join(&loaded.name);
-            let opts = RunOptions { out: Some(out.clone()), resume: out.join("scenario.toml").exists(), ..Default::default() };
-            eprintln!("running the small heap ({}) into {}", path.display(), out.display());
+            let opts = RunOptions {
+                out: Some(out.clone()),
+                resume: out.join("scenario.toml").exists(),
+                ..Default::default()
+            };
+            eprintln!(
+                "running the small heap ({}) into {}",
+                path.display(),
+                out.display()
+            );
             let code = report(talus::run::run(&loaded, &opts, interrupt_flag())?);
             Ok(code)
         }
-        Some(Command::Run { scenario, out, resume, force, stop_after_steps, checkpoint_every_steps, no_progress, quiet }) => {
+        Some(Command::Run {
+            scenario,
+            out,
+            resume,
+            force,
+            stop_after_steps,
+            checkpoint_every_steps,
+            no_progress,
+            quiet,
+        }) => {
             let loaded = talus::scenario::load(&scenario)?;
             for w in &loaded.warnings {
                 eprintln!("warning: {w}");
@@ -158,14 +181,14 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
             print!("{}", talus::contact_report::scenario_report(&loaded));
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Bench { case, steps, copies }) => {
-            let copies = match case.as_str() {
-                "heap" => 1,
-                "bed" => copies,
+        Some(Command::Bench { case, steps, particles }) => {
+            let sim = match case.as_str() {
+                "heap" => talus::bench::heap_bench_simulation(1),
+                "bed" => talus::bench::bed_simulation(particles),
                 other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
             };
-            let sim = talus::bench::heap_bench_simulation(copies);
-            let r = talus::bench::run_bench(sim, steps);
+            let heap: talus::bench::HeapCounters = (talus::alloc_count::allocations, talus::alloc_count::live_bytes);
+            let r = talus::bench::run_bench(sim, steps, Some(heap));
             println!("{}", talus::bench::report(&case, &r));
             if case == "heap" && steps == 2000 {
                 println!("LAMMPS (tests/data/lammps/bench/log.np1) mobile kinetic energy at step 2000: {}", talus::bench::LAMMPS_KE_2000);

@@ -29,7 +29,13 @@ pub struct ThermoMark {
 
 /// One thermo row. `wall` is the wall-clock seconds since the previous row, `timers` the
 /// phase times over the same interval.
-pub fn thermo_row(sim: &Simulation, stage: &str, prev: &ThermoMark, wall: f64, timers: &Timers) -> String {
+pub fn thermo_row(
+    sim: &Simulation,
+    stage: &str,
+    prev: &ThermoMark,
+    wall: f64,
+    timers: &Timers,
+) -> String {
     let p = &sim.particles;
     let order = sim.slots_by_id();
     let (mut mobile, mut mass) = (0usize, 0.0f64);
@@ -43,9 +49,19 @@ pub fn thermo_row(sim: &Simulation, stage: &str, prev: &ThermoMark, wall: f64, t
     let (kt, kr) = sim.kinetic_energy();
     let c = sim.counters;
     let dt_sim = (sim.step - prev.step) as f64 * sim.config.dt;
-    let rate = |now: f64, then: f64| if dt_sim > 0.0 { (now - then) / dt_sim } else { 0.0 };
+    let rate = |now: f64, then: f64| {
+        if dt_sim > 0.0 {
+            (now - then) / dt_sim
+        } else {
+            0.0
+        }
+    };
     let total = timers.total().max(1e-300);
-    let sps = if wall > 0.0 { (sim.step - prev.step) as f64 / wall } else { 0.0 };
+    let sps = if wall > 0.0 {
+        (sim.step - prev.step) as f64 / wall
+    } else {
+        0.0
+    };
     format!(
         "{},{:?},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{},{},{:.1},{:.3},{:.3},{:.3},{:.3},{:.3}",
         sim.step,
@@ -74,14 +90,27 @@ pub fn thermo_row(sim: &Simulation, stage: &str, prev: &ThermoMark, wall: f64, t
 
 /// LAMMPS boundary codes of the box.
 pub fn boundary_codes(sim: &Simulation) -> [&'static str; 3] {
-    std::array::from_fn(|a| if sim.config.domain.periodic[a] { "pp" } else { "ff" })
+    std::array::from_fn(|a| {
+        if sim.config.domain.periodic[a] {
+            "pp"
+        } else {
+            "ff"
+        }
+    })
 }
 
 /// Writes one LAMMPS dump frame to `path` (atomically).
 pub fn write_dump(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
     let mut s = String::new();
     let d = &sim.config.domain;
-    write_dump_frame(&mut s, sim.step, d.lo, d.hi, boundary_codes(sim), &dump_atoms(sim));
+    write_dump_frame(
+        &mut s,
+        sim.step,
+        d.lo,
+        d.hi,
+        boundary_codes(sim),
+        &dump_atoms(sim),
+    );
     write_atomic(path, s.as_bytes())?;
     Ok(())
 }
@@ -96,7 +125,15 @@ pub fn write_vtu(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
     let id: Vec<u64> = atoms.iter().map(|a| a.id).collect();
     let kind: Vec<u32> = atoms.iter().map(|a| a.kind).collect();
     let radius: Vec<f64> = atoms.iter().map(|a| a.radius).collect();
-    let frame = VtuFrame { x: &x, id: &id, kind: &kind, radius: &radius, v: &v, omega: &w, f: &f };
+    let frame = VtuFrame {
+        x: &x,
+        id: &id,
+        kind: &kind,
+        radius: &radius,
+        v: &v,
+        omega: &w,
+        f: &f,
+    };
     write_atomic(path, vtu_text(&frame).as_bytes())?;
     Ok(())
 }
@@ -105,7 +142,14 @@ pub fn write_vtu(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
 pub fn sample(sim: &Simulation) -> Sample {
     let p = &sim.particles;
     let d = &sim.config.domain;
-    let mut s = Sample { step: sim.step, time: sim.time(), lo: d.lo, hi: d.hi, periodic: d.periodic, ..Default::default() };
+    let mut s = Sample {
+        step: sim.step,
+        time: sim.time(),
+        lo: d.lo,
+        hi: d.hi,
+        periodic: d.periodic,
+        ..Default::default()
+    };
     for slot in sim.slots_by_id() {
         let i = slot as usize;
         s.id.push(p.id[i] as u32);
@@ -126,6 +170,9 @@ pub fn sample(sim: &Simulation) -> Sample {
 
 /// Writes the analysis sample of the current state into `dir`.
 pub fn write_sample(sim: &Simulation, dir: &Path) -> anyhow::Result<()> {
-    write_atomic(&dir.join(sample_file_name(sim.step)), &sample(sim).to_bytes())?;
+    write_atomic(
+        &dir.join(sample_file_name(sim.step)),
+        &sample(sim).to_bytes(),
+    )?;
     Ok(())
 }

@@ -33,7 +33,9 @@ impl Placement {
 
     fn key(&self, x: Vec3) -> [i64; 3] {
         std::array::from_fn(|a| match (self.periodic[a], self.periodic_cells(a)) {
-            (Some((lo, l)), Some(nc)) => (((x[a] - lo) / l * nc as f64).floor() as i64).rem_euclid(nc),
+            (Some((lo, l)), Some(nc)) => {
+                (((x[a] - lo) / l * nc as f64).floor() as i64).rem_euclid(nc)
+            }
             _ => (x[a] / self.cell).floor() as i64,
         })
     }
@@ -67,7 +69,9 @@ impl Placement {
             }
         }
         for kk in keys {
-            let Some(list) = self.grid.get(&kk) else { continue };
+            let Some(list) = self.grid.get(&kk) else {
+                continue;
+            };
             for &s in list {
                 let (y, ry) = self.spheres[s];
                 let mut d2 = 0.0;

@@ -22,7 +22,9 @@ impl Rng {
             x = (x ^ (x >> 27)).wrapping_mul(0x94d049bb133111eb);
             x ^ (x >> 31)
         };
-        Rng { s: [split(), split(), split(), split()] }
+        Rng {
+            s: [split(), split(), split(), split()],
+        }
     }
 
     /// Next 64 random bits.
@@ -66,7 +68,10 @@ mod tests {
         let mut a = Rng::new(7);
         let mut b = Rng::new(7);
         let xs: Vec<f64> = (0..10_000).map(|_| a.uniform()).collect();
-        assert!(xs.iter().zip((0..10_000).map(|_| b.uniform())).all(|(x, y)| *x == y));
+        assert!(xs
+            .iter()
+            .zip((0..10_000).map(|_| b.uniform()))
+            .all(|(x, y)| *x == y));
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         assert!((mean - 0.5).abs() < 0.01, "mean {mean}");
         let mut c = Rng::new(8);

@@ -178,7 +178,10 @@ impl Log {
 }
 
 fn is_run_dir(dir: &Path) -> bool {
-    dir.join("scenario.toml").exists() || std::fs::read_dir(dir).map(|mut d| d.next().is_none()).unwrap_or(false)
+    dir.join("scenario.toml").exists()
+        || std::fs::read_dir(dir)
+            .map(|mut d| d.next().is_none())
+            .unwrap_or(false)
 }
 
 fn checkpoints(dir: &Path) -> Vec<(u64, PathBuf)> {
@@ -188,7 +191,11 @@ fn checkpoints(dir: &Path) -> Vec<(u64, PathBuf)> {
         .flatten()
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
-            let step = name.strip_prefix("ckpt.")?.strip_suffix(".bin")?.parse().ok()?;
+            let step = name
+                .strip_prefix("ckpt.")?
+                .strip_suffix(".bin")?
+                .parse()
+                .ok()?;
             Some((step, e.path()))
         })
         .collect();
@@ -222,12 +229,24 @@ fn steady(st: &StageSpec, rs: &RunnerState, step: u64, dt: f64) -> Option<(f64, 
     let span = (last.0 - first.0) as f64 * dt;
     let inflow = (last.1 - first.1) / span;
     let outflow = (last.2 - first.2) / span;
-    let pts: Vec<f64> = rs.flow_points.iter().filter(|p| p.0 >= first.0).map(|p| p.3 as f64).collect();
-    let (mn, mx) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| (a.min(c), b.max(c)));
+    let pts: Vec<f64> = rs
+        .flow_points
+        .iter()
+        .filter(|p| p.0 >= first.0)
+        .map(|p| p.3 as f64)
+        .collect();
+    let (mn, mx) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| {
+            (a.min(c), b.max(c))
+        });
     let mean = pts.iter().sum::<f64>() / pts.len() as f64;
     let tol = sd.tolerance.unwrap_or(0.05);
     let ctol = sd.count_tolerance.unwrap_or(0.02);
-    let ok = inflow > 0.0 && outflow > 0.0 && (inflow - outflow).abs() <= tol * inflow.max(outflow) && (mx - mn) <= ctol * mean;
+    let ok = inflow > 0.0
+        && outflow > 0.0
+        && (inflow - outflow).abs() <= tol * inflow.max(outflow)
+        && (mx - mn) <= ctol * mean;
     ok.then_some((inflow, outflow))
 }
 
@@ -235,11 +254,17 @@ fn steady(st: &StageSpec, rs: &RunnerState, step: u64, dt: f64) -> Option<(f64, 
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunOutcome> {
     let s = &loaded.scenario;
     let resolved = loaded.resolve();
-    let dir = opts.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&loaded.name));
+    let dir = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&loaded.name));
     // the run directory: new, replaced (--force) or continued (--resume)
     if opts.resume {
         if !dir.join("scenario.toml").exists() {
-            bail!("{}: no run to resume here (no scenario.toml)", dir.display());
+            bail!(
+                "{}: no run to resume here (no scenario.toml)",
+                dir.display()
+            );
         }
         let before = std::fs::read_to_string(dir.join("scenario.toml"))?;
         if before != loaded.text {
@@ -251,19 +276,29 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         }
     } else if dir.exists() {
         if !opts.force {
-            bail!("{}: run directory exists; continue it with --resume or replace it with --force", dir.display());
+            bail!(
+                "{}: run directory exists; continue it with --resume or replace it with --force",
+                dir.display()
+            );
         }
         if !is_run_dir(&dir) {
-            bail!("{}: exists and is not a Talus run directory; refusing to replace it", dir.display());
+            bail!(
+                "{}: exists and is not a Talus run directory; refusing to replace it",
+                dir.display()
+            );
         }
         std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
     }
     for sub in ["", "checkpoints", "dumps", "vtu", "samples"] {
-        std::fs::create_dir_all(dir.join(sub)).with_context(|| format!("creating {}", dir.join(sub).display()))?;
+        std::fs::create_dir_all(dir.join(sub))
+            .with_context(|| format!("creating {}", dir.join(sub).display()))?;
     }
     let dt = resolved.config.dt;
     let mut log = Log {
-        file: std::fs::OpenOptions::new().create(true).append(true).open(dir.join("log.txt"))?,
+        file: std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(dir.join("log.txt"))?,
         bar: None,
         quiet: opts.quiet,
     };
@@ -277,30 +312,53 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                     found = Some((step, c));
                     break;
                 }
-                _ => log.line(&format!("warning: {} is unreadable; trying an older checkpoint", path.display())),
+                _ => log.line(&format!(
+                    "warning: {} is unreadable; trying an older checkpoint",
+                    path.display()
+                )),
             }
         }
         let Some((step, c)) = found else {
-            bail!("{}: no readable checkpoint to resume from", dir.join("checkpoints").display());
+            bail!(
+                "{}: no readable checkpoint to resume from",
+                dir.join("checkpoints").display()
+            );
         };
         if c.scenario != loaded.text {
-            bail!("{}: checkpoint was written by another scenario", dir.display());
+            bail!(
+                "{}: checkpoint was written by another scenario",
+                dir.display()
+            );
         }
         // thermo rows after the checkpoint are written again
         let thermo = dir.join("thermo.csv");
         if let Ok(text) = std::fs::read_to_string(&thermo) {
             let kept: Vec<&str> = text
                 .lines()
-                .filter(|l| l.split(',').next().and_then(|v| v.parse::<u64>().ok()).is_none_or(|st| st <= step))
+                .filter(|l| {
+                    l.split(',')
+                        .next()
+                        .and_then(|v| v.parse::<u64>().ok())
+                        .is_none_or(|st| st <= step)
+                })
                 .collect();
             write_atomic(&thermo, (kept.join("\n") + "\n").as_bytes())?;
         }
         log.line(&format!("resumed from checkpoint at step {step}"));
-        (Simulation::from_state(resolved.config.clone(), &c.engine), c.runner)
+        (
+            Simulation::from_state(resolved.config.clone(), &c.engine),
+            c.runner,
+        )
     } else {
         std::fs::write(dir.join("scenario.toml"), &loaded.text)?;
-        std::fs::write(dir.join("resolved.json"), serde_json::to_string_pretty(&resolved.config)?)?;
-        std::fs::write(dir.join("thermo.csv"), thermo_header(s.units.rate_unit()) + "\n")?;
+        std::fs::write(
+            dir.join("resolved.json"),
+            serde_json::to_string_pretty(&resolved.config)?,
+        )?;
+        std::fs::write(
+            dir.join("thermo.csv"),
+            thermo_header(s.units.rate_unit()) + "\n",
+        )?;
         let mut parts = Vec::new();
         if let Some(dat) = &loaded.data {
             let frozen = &s.particles.as_ref().expect("data file").frozen_types;
@@ -325,7 +383,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             stage_log: Vec::new(),
             finished: false,
         };
-        log.line(&format!("run '{}' started: {} particles, dt {dt:e}, skin {:e}", loaded.name, sim.particles.len(), sim.config.skin));
+        log.line(&format!(
+            "run '{}' started: {} particles, dt {dt:e}, skin {:e}",
+            loaded.name,
+            sim.particles.len(),
+            sim.config.skin
+        ));
         (sim, rs)
     };
     for w in &loaded.warnings {
@@ -336,14 +399,27 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
     let mut placement = Placement::default();
     let mut clock = Instant::now();
     let mut timers_mark: Timers = sim.timers;
-    let show_bar = opts.progress.unwrap_or_else(|| std::io::stderr().is_terminal()) && !opts.quiet;
+    let show_bar = opts
+        .progress
+        .unwrap_or_else(|| std::io::stderr().is_terminal())
+        && !opts.quiet;
     sim.setup();
     let save = |sim: &Simulation, rs: &RunnerState, log: &mut Log| -> Result<()> {
-        let c = Checkpoint { magic: CHECKPOINT_MAGIC.into(), scenario: loaded.text.clone(), engine: sim.state(), runner: rs.clone() };
-        let path = dir.join("checkpoints").join(format!("ckpt.{:012}.bin", sim.step));
+        let c = Checkpoint {
+            magic: CHECKPOINT_MAGIC.into(),
+            scenario: loaded.text.clone(),
+            engine: sim.state(),
+            runner: rs.clone(),
+        };
+        let path = dir
+            .join("checkpoints")
+            .join(format!("ckpt.{:012}.bin", sim.step));
         write_atomic(&path, &postcard::to_stdvec(&c)?)?;
         let all = checkpoints(&dir);
-        for (_, old) in all.iter().take(all.len().saturating_sub(o.keep_checkpoints)) {
+        for (_, old) in all
+            .iter()
+            .take(all.len().saturating_sub(o.keep_checkpoints))
+        {
             let _ = std::fs::remove_file(old);
         }
         let info = RunInfo {
@@ -360,16 +436,25 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             checksum: format!("{:016x}", sim.checksum()),
             d_max: resolved.d_max,
         };
-        write_atomic(&dir.join("run_info.json"), serde_json::to_string_pretty(&info)?.as_bytes())?;
+        write_atomic(
+            &dir.join("run_info.json"),
+            serde_json::to_string_pretty(&info)?.as_bytes(),
+        )?;
         let _ = log;
         Ok(())
     };
     if rs.finished {
         log.line("the run had already finished");
-        return Ok(RunOutcome::Finished { checksum: sim.checksum(), step: sim.step });
+        return Ok(RunOutcome::Finished {
+            checksum: sim.checksum(),
+            step: sim.step,
+        });
     }
     if opts.stop_after_steps.is_some_and(|n| sim.step >= n) {
-        return Ok(RunOutcome::Stopped { checksum: sim.checksum(), step: sim.step });
+        return Ok(RunOutcome::Stopped {
+            checksum: sim.checksum(),
+            step: sim.step,
+        });
     }
     let new_bar = |st: &StageSpec, done: u64| -> Option<indicatif::ProgressBar> {
         if !show_bar {
@@ -378,9 +463,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         let limit = stage_limit(st, dt);
         let b = indicatif::ProgressBar::new(if limit == u64::MAX { 0 } else { limit });
         b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, {per_sec}, ETA {eta}")
-                .unwrap()
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} steps, {msg}, {per_sec}, ETA {eta}",
+            )
+            .unwrap()
+            .progress_chars("=> "),
         );
         b.set_prefix(format!("stage {}", st.name));
         b.set_position(done);
@@ -392,25 +479,55 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         let st = &s.stages[rs.stage];
         let done = sim.step - rs.stage_start_step;
         let reason = if done >= stage_limit(st, dt) {
-            Some(if st.max_steps.is_some_and(|m| done >= m) { "max_steps reached".to_string() } else { "max_time reached".to_string() })
+            Some(if st.max_steps.is_some_and(|m| done >= m) {
+                "max_steps reached".to_string()
+            } else {
+                "max_time reached".to_string()
+            })
         } else {
-            steady(st, &rs, sim.step, dt).map(|(i, o)| format!("steady state: inflow {i:.4} and outflow {o:.4} {} over the last {} s", s.units.rate_unit().replace('_', " "), st.steady.as_ref().unwrap().window))
+            steady(st, &rs, sim.step, dt).map(|(i, o)| {
+                format!(
+                    "steady state: inflow {i:.4} and outflow {o:.4} {} over the last {} s",
+                    s.units.rate_unit().replace('_', " "),
+                    st.steady.as_ref().unwrap().window
+                )
+            })
         };
         if let Some(reason) = reason {
             if let Some(h) = st.freeze_below {
                 let n = sim.freeze_where(|x| x[2] < h);
-                log.line(&format!("stage '{}': froze {n} particles below z = {h}", st.name));
+                log.line(&format!(
+                    "stage '{}': froze {n} particles below z = {h}",
+                    st.name
+                ));
             }
             if let Some(h) = st.delete_above {
                 let p = &sim.particles;
-                let ids: Vec<u64> = (0..p.len()).filter(|&k| !p.frozen[k] && p.x[k][2] > h).map(|k| p.id[k]).collect();
+                let ids: Vec<u64> = (0..p.len())
+                    .filter(|&k| !p.frozen[k] && p.x[k][2] > h)
+                    .map(|k| p.id[k])
+                    .collect();
                 for id in &ids {
                     sim.delete(*id);
                 }
-                log.line(&format!("stage '{}': deleting {} particles above z = {h}", st.name, ids.len()));
+                log.line(&format!(
+                    "stage '{}': deleting {} particles above z = {h}",
+                    st.name,
+                    ids.len()
+                ));
             }
-            log.line(&format!("stage '{}' ended at step {} (t = {:.6}): {reason}", st.name, sim.step, sim.time()));
-            rs.stage_log.push(StageRecord { name: st.name.clone(), start_step: rs.stage_start_step, end_step: sim.step, reason });
+            log.line(&format!(
+                "stage '{}' ended at step {} (t = {:.6}): {reason}",
+                st.name,
+                sim.step,
+                sim.time()
+            ));
+            rs.stage_log.push(StageRecord {
+                name: st.name.clone(),
+                start_step: rs.stage_start_step,
+                end_step: sim.step,
+                reason,
+            });
             rs.stage += 1;
             rs.stage_start_step = sim.step;
             rs.flow_points.clear();
@@ -426,8 +543,19 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         }
         // 2. inserters
         for name in &st.inserters {
-            let k = s.inserters.iter().position(|i| &i.name == name).expect("validated");
-            insert::step(&s.inserters[k], &mut rs.inserters[k], &mut sim, loaded, &mut rs.next_id, &mut placement);
+            let k = s
+                .inserters
+                .iter()
+                .position(|i| &i.name == name)
+                .expect("validated");
+            insert::step(
+                &s.inserters[k],
+                &mut rs.inserters[k],
+                &mut sim,
+                loaded,
+                &mut rs.next_id,
+                &mut placement,
+            );
         }
         // 3. the step
         sim.step();
@@ -435,8 +563,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             log.line(&format!("{b}"));
             let _ = write_dump(&sim, &dir.join("blowup.dump"));
             std::fs::write(dir.join("blowup.txt"), format!("{b}\n"))?;
-            let last = checkpoints(&dir).last().map(|c| c.1.display().to_string()).unwrap_or_else(|| "none".into());
-            log.line(&format!("the state at the blow-up is in blowup.dump; the last good checkpoint is {last}"));
+            let last = checkpoints(&dir)
+                .last()
+                .map(|c| c.1.display().to_string())
+                .unwrap_or_else(|| "none".into());
+            log.line(&format!(
+                "the state at the blow-up is in blowup.dump; the last good checkpoint is {last}"
+            ));
             if let Some(bar) = log.bar.take() {
                 bar.abandon();
             }
@@ -447,8 +580,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         if let Some(sd) = &st.steady {
             let every = ((sd.window / dt) / 40.0).round().max(1.0) as u64;
             if (step - rs.stage_start_step) % every == 0 {
-                let mobile = (0..sim.particles.len()).filter(|&k| !sim.particles.frozen[k]).count() as u64;
-                rs.flow_points.push((step, sim.counters.inserted_mass, sim.counters.outflow_mass, mobile));
+                let mobile = (0..sim.particles.len())
+                    .filter(|&k| !sim.particles.frozen[k])
+                    .count() as u64;
+                rs.flow_points.push((
+                    step,
+                    sim.counters.inserted_mass,
+                    sim.counters.outflow_mass,
+                    mobile,
+                ));
                 let window = (sd.window / dt).round() as u64;
                 while rs.flow_points.len() > 2 && rs.flow_points[1].0 + window <= step {
                     rs.flow_points.remove(0);
@@ -461,7 +601,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             let timers = sim.timers.since(&timers_mark);
             timers_mark = sim.timers;
             let row = thermo_row(&sim, &st.name, &rs.thermo_mark, wall, &timers);
-            let mut f = std::fs::OpenOptions::new().append(true).open(dir.join("thermo.csv"))?;
+            let mut f = std::fs::OpenOptions::new()
+                .append(true)
+                .open(dir.join("thermo.csv"))?;
             writeln!(f, "{row}")?;
             let c = sim.counters;
             let span = (step - rs.thermo_mark.step) as f64 * dt;
@@ -476,11 +618,19 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                 sim.stats.max_overlap_fraction,
                 (step - rs.thermo_mark.step) as f64 / wall.max(1e-9)
             );
-            rs.thermo_mark = ThermoMark { step, inserted_mass: c.inserted_mass, outflow_mass: c.outflow_mass };
+            rs.thermo_mark = ThermoMark {
+                step,
+                inserted_mass: c.inserted_mass,
+                outflow_mass: c.outflow_mass,
+            };
             match &log.bar {
                 Some(b) => {
                     let _ = writeln!(log.file, "{line}");
-                    b.set_message(format!("t = {:.4}, {} particles", sim.time(), sim.particles.len()));
+                    b.set_message(format!(
+                        "t = {:.4}, {} particles",
+                        sim.time(),
+                        sim.particles.len()
+                    ));
                 }
                 None => log.line(&line),
             }
@@ -489,7 +639,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             b.set_position(step - rs.stage_start_step);
         }
         if o.dump_every > 0 && step % o.dump_every == 0 {
-            write_dump(&sim, &dir.join("dumps").join(format!("dump.{step:012}.txt")))?;
+            write_dump(
+                &sim,
+                &dir.join("dumps").join(format!("dump.{step:012}.txt")),
+            )?;
         }
         if o.vtu_every > 0 && step % o.vtu_every == 0 {
             let name = format!("particles.{step:012}.vtu");
@@ -511,18 +664,40 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             if let Some(b) = log.bar.take() {
                 b.abandon();
             }
-            let what = if intr { "interrupted" } else { "stopped (--stop-after-steps)" };
-            log.line(&format!("{what} at step {step}; checkpoint written; continue with --resume"));
+            let what = if intr {
+                "interrupted"
+            } else {
+                "stopped (--stop-after-steps)"
+            };
+            log.line(&format!(
+                "{what} at step {step}; checkpoint written; continue with --resume"
+            ));
             let checksum = sim.checksum();
-            return Ok(if intr { RunOutcome::Interrupted { checksum, step } } else { RunOutcome::Stopped { checksum, step } });
+            return Ok(if intr {
+                RunOutcome::Interrupted { checksum, step }
+            } else {
+                RunOutcome::Stopped { checksum, step }
+            });
         }
     }
     // finished
     save(&sim, &rs, &mut log)?;
-    let data = data_from_simulation(&sim, &format!("Talus run '{}' at step {}", loaded.name, sim.step));
+    let data = data_from_simulation(
+        &sim,
+        &format!("Talus run '{}' at step {}", loaded.name, sim.step),
+    );
     write_atomic(&dir.join("final.data"), data.to_text().as_bytes())?;
-    log.line(&format!("run '{}' finished at step {} (t = {:.6}), {} particles", loaded.name, sim.step, sim.time(), sim.particles.len()));
-    Ok(RunOutcome::Finished { checksum: sim.checksum(), step: sim.step })
+    log.line(&format!(
+        "run '{}' finished at step {} (t = {:.6}), {} particles",
+        loaded.name,
+        sim.step,
+        sim.time(),
+        sim.particles.len()
+    ));
+    Ok(RunOutcome::Finished {
+        checksum: sim.checksum(),
+        step: sim.step,
+    })
 }
 
 #[cfg(test)]
@@ -536,7 +711,11 @@ mod tests {
             inserters: vec![],
             max_time: Some(10.0),
             max_steps: None,
-            steady: Some(SteadySpec { window: 0.1, tolerance: Some(0.05), count_tolerance: Some(0.02) }),
+            steady: Some(SteadySpec {
+                window: 0.1,
+                tolerance: Some(0.05),
+                count_tolerance: Some(0.02),
+            }),
             sample: false,
             freeze_below: None,
             delete_above: None,
@@ -561,15 +740,25 @@ mod tests {
     fn steady_needs_equal_rates_and_a_stable_count_over_the_window() {
         let dt = 1e-3;
         // inflow 10/s; outflow 9.8/s; count flat
-        let pts: Vec<_> = (0..=200).map(|k| (k as u64, 0.01 * k as f64, 0.0098 * k as f64, 1000)).collect();
+        let pts: Vec<_> = (0..=200)
+            .map(|k| (k as u64, 0.01 * k as f64, 0.0098 * k as f64, 1000))
+            .collect();
         let rs = state(pts.clone());
         let (i, o) = steady(&stage(), &rs, 200, dt).expect("steady");
         assert!((i - 10.0).abs() < 1e-9 && (o - 9.8).abs() < 1e-9);
         // outflow 20% short: not steady
-        let rs = state((0..=200).map(|k| (k as u64, 0.01 * k as f64, 0.008 * k as f64, 1000)).collect());
+        let rs = state(
+            (0..=200)
+                .map(|k| (k as u64, 0.01 * k as f64, 0.008 * k as f64, 1000))
+                .collect(),
+        );
         assert!(steady(&stage(), &rs, 200, dt).is_none());
         // the heap still grows by 5%: not steady
-        let rs = state((0..=200).map(|k| (k as u64, 0.01 * k as f64, 0.0098 * k as f64, 1000 + k / 4)).collect());
+        let rs = state(
+            (0..=200)
+                .map(|k| (k as u64, 0.01 * k as f64, 0.0098 * k as f64, 1000 + k / 4))
+                .collect(),
+        );
         assert!(steady(&stage(), &rs, 200, dt).is_none());
         // too early in the stage
         assert!(steady(&stage(), &state(pts[..50].to_vec()), 50, dt).is_none());

@@ -9,11 +9,18 @@ fn architecture_names_only_existing_paths() {
     let text = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
     let mut checked = 0;
     for chunk in text.split('`').skip(1).step_by(2) {
-        let looks_like_path = (chunk.starts_with("src/") || chunk.starts_with("crates/") || chunk.starts_with("tests/") || chunk.starts_with("docs/") || chunk.starts_with("examples/"))
+        let looks_like_path = (chunk.starts_with("src/")
+            || chunk.starts_with("crates/")
+            || chunk.starts_with("tests/")
+            || chunk.starts_with("docs/")
+            || chunk.starts_with("examples/"))
             && !chunk.contains('<')
             && !chunk.contains(' ');
         if looks_like_path {
-            assert!(root.join(chunk).exists(), "ARCHITECTURE.md names {chunk}, which does not exist");
+            assert!(
+                root.join(chunk).exists(),
+                "ARCHITECTURE.md names {chunk}, which does not exist"
+            );
             checked += 1;
         }
     }

@@ -9,7 +9,8 @@ use talus_engine::Simulation;
 
 #[test]
 fn mass_rate_is_delivered_within_one_percent_over_every_window() {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/scenarios/tiny-heap.toml");
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/scenarios/tiny-heap.toml");
     let loaded = talus::scenario::load(&path).unwrap();
     let spec = &loaded.scenario.inserters[0];
     let rate = spec.mass_rate.unwrap();
@@ -20,7 +21,14 @@ fn mass_rate_is_delivered_within_one_percent_over_every_window() {
     let mut mass = vec![0.0];
     let steps = 35_000; // 0.35 s
     for _ in 0..steps {
-        insert::step(spec, &mut st, &mut sim, &loaded, &mut next_id, &mut placement);
+        insert::step(
+            spec,
+            &mut st,
+            &mut sim,
+            &loaded,
+            &mut next_id,
+            &mut placement,
+        );
         sim.step();
         mass.push(sim.counters.inserted_mass);
     }
@@ -32,7 +40,10 @@ fn mass_rate_is_delivered_within_one_percent_over_every_window() {
         let err = (delivered / (rate * 0.1) - 1.0).abs();
         worst = worst.max(err);
     }
-    eprintln!("worst relative error over 0.1 s windows: {worst:.2e}; {} particles, {} failed placements", st.inserted, st.failed_attempts);
+    eprintln!(
+        "worst relative error over 0.1 s windows: {worst:.2e}; {} particles, {} failed placements",
+        st.inserted, st.failed_attempts
+    );
     assert!(worst < 0.01, "inflow off by {worst}");
     assert!(st.inserted > 700, "{} inserted", st.inserted);
 }

@@ -11,7 +11,9 @@ pub use schema::*;
 use crate::contact_report::{contact_time_estimate, Body};
 use spans::{format_path, line_col, parse_path, path_at, span_of};
 use std::path::{Path, PathBuf};
-use talus_engine::{ContactModel, ContactParams, ContactTable, Domain, OutflowRegion, SimConfig, Wall, WallSide};
+use talus_engine::{
+    ContactModel, ContactParams, ContactTable, Domain, OutflowRegion, SimConfig, Wall, WallSide,
+};
 use talus_formats::lammps::LammpsData;
 
 /// Problems found in a scenario file.
@@ -65,14 +67,16 @@ impl Checker<'_> {
             Some((l, c)) => format!("{}:{l}:{c}", self.file),
             None => self.file.to_string(),
         };
-        self.problems.push(format!("{loc}: {key}: {}", msg.as_ref()));
+        self.problems
+            .push(format!("{loc}: {key}: {}", msg.as_ref()));
     }
 }
 
 /// Reads and validates a scenario file.
 pub fn load(path: &Path) -> Result<Loaded, ScenarioError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| ScenarioError { problems: vec![format!("{}: cannot read: {e}", path.display())] })?;
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        problems: vec![format!("{}: cannot read: {e}", path.display())],
+    })?;
     load_str(path, &text)
 }
 
@@ -80,33 +84,58 @@ pub fn load(path: &Path) -> Result<Loaded, ScenarioError> {
 pub fn load_str(path: &Path, text: &str) -> Result<Loaded, ScenarioError> {
     let file = path.display().to_string();
     let doc = text.parse::<toml_edit::Document<String>>().ok();
-    let mut ck = Checker { file: &file, text, doc, problems: Vec::new() };
+    let mut ck = Checker {
+        file: &file,
+        text,
+        doc,
+        problems: Vec::new(),
+    };
     let scenario: Scenario = match toml::from_str(text) {
         Ok(s) => s,
         Err(e) => {
             let (loc, key) = match e.span() {
                 Some(sp) => {
                     let (l, c) = line_col(text, sp.start);
-                    let key = ck.doc.as_ref().map(|d| format_path(&path_at(d, sp.start))).unwrap_or_default();
+                    let key = ck
+                        .doc
+                        .as_ref()
+                        .map(|d| format_path(&path_at(d, sp.start)))
+                        .unwrap_or_default();
                     (format!("{file}:{l}:{c}"), key)
                 }
                 None => (file.clone(), String::new()),
             };
-            let key = if key.is_empty() { String::new() } else { format!("{key}: ") };
-            return Err(ScenarioError { problems: vec![format!("{loc}: {key}{}", e.message())] });
+            let key = if key.is_empty() {
+                String::new()
+            } else {
+                format!("{key}: ")
+            };
+            return Err(ScenarioError {
+                problems: vec![format!("{loc}: {key}{}", e.message())],
+            });
         }
     };
     let base_dir = path.parent().unwrap_or(Path::new("."));
     let mut warnings = Vec::new();
     let data = validate(&scenario, &mut ck, base_dir, &mut warnings);
     if !ck.problems.is_empty() {
-        return Err(ScenarioError { problems: ck.problems });
+        return Err(ScenarioError {
+            problems: ck.problems,
+        });
     }
-    let name = scenario
-        .name
-        .clone()
-        .unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into()));
-    Ok(Loaded { path: path.to_path_buf(), text: text.to_string(), scenario, name, warnings, data })
+    let name = scenario.name.clone().unwrap_or_else(|| {
+        path.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into())
+    });
+    Ok(Loaded {
+        path: path.to_path_buf(),
+        text: text.to_string(),
+        scenario,
+        name,
+        warnings,
+        data,
+    })
 }
 
 fn finite_pos(ck: &mut Checker, key: &str, v: f64) -> bool {
@@ -123,8 +152,14 @@ fn check_size(ck: &mut Checker, key: &str, s: &SizeSpec) {
             finite_pos(ck, &format!("{key}.diameter"), *diameter);
         }
         SizeSpec::Uniform { min, max } => {
-            if finite_pos(ck, &format!("{key}.min"), *min) && finite_pos(ck, &format!("{key}.max"), *max) && max < min {
-                ck.err(format!("{key}.max"), format!("max ({max}) is below min ({min})"));
+            if finite_pos(ck, &format!("{key}.min"), *min)
+                && finite_pos(ck, &format!("{key}.max"), *max)
+                && max < min
+            {
+                ck.err(
+                    format!("{key}.max"),
+                    format!("max ({max}) is below min ({min})"),
+                );
             }
         }
         SizeSpec::Discrete { diameters, weights } => {
@@ -136,28 +171,50 @@ fn check_size(ck: &mut Checker, key: &str, s: &SizeSpec) {
             }
             if let Some(w) = weights {
                 if w.len() != diameters.len() {
-                    ck.err(format!("{key}.weights"), format!("{} weights for {} diameters", w.len(), diameters.len()));
+                    ck.err(
+                        format!("{key}.weights"),
+                        format!("{} weights for {} diameters", w.len(), diameters.len()),
+                    );
                 }
                 if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) || w.iter().sum::<f64>() <= 0.0 {
-                    ck.err(format!("{key}.weights"), "weights must be >= 0 with a positive sum");
+                    ck.err(
+                        format!("{key}.weights"),
+                        "weights must be >= 0 with a positive sum",
+                    );
                 }
             }
         }
-        SizeSpec::Gaussian { mean, std, min, max } => {
+        SizeSpec::Gaussian {
+            mean,
+            std,
+            min,
+            max,
+        } => {
             finite_pos(ck, &format!("{key}.mean"), *mean);
             if !(std.is_finite() && *std >= 0.0) {
                 ck.err(format!("{key}.std"), "must be >= 0");
             }
-            if finite_pos(ck, &format!("{key}.min"), *min) && finite_pos(ck, &format!("{key}.max"), *max) && (max < min || mean < min || mean > max) {
+            if finite_pos(ck, &format!("{key}.min"), *min)
+                && finite_pos(ck, &format!("{key}.max"), *max)
+                && (max < min || mean < min || mean > max)
+            {
                 ck.err(format!("{key}.max"), "need min <= mean <= max");
             }
         }
-        SizeSpec::Lognormal { median, sigma, min, max } => {
+        SizeSpec::Lognormal {
+            median,
+            sigma,
+            min,
+            max,
+        } => {
             finite_pos(ck, &format!("{key}.median"), *median);
             if !(sigma.is_finite() && *sigma >= 0.0) {
                 ck.err(format!("{key}.sigma"), "must be >= 0");
             }
-            if finite_pos(ck, &format!("{key}.min"), *min) && finite_pos(ck, &format!("{key}.max"), *max) && (max < min || median < min || median > max) {
+            if finite_pos(ck, &format!("{key}.min"), *min)
+                && finite_pos(ck, &format!("{key}.max"), *max)
+                && (max < min || median < min || median > max)
+            {
                 ck.err(format!("{key}.max"), "need min <= median <= max");
             }
         }
@@ -167,16 +224,35 @@ fn check_size(ck: &mut Checker, key: &str, s: &SizeSpec) {
 /// The contact law of a spec (LAMMPS defaults for kt and gamma_t).
 pub fn law_params(l: &LawSpec) -> Option<ContactParams> {
     let model = ContactModel::from_name(&l.model)?;
-    let mut p = ContactParams::new(model, l.kn, l.kt, l.gamma_n, l.gamma_t, l.mu, l.tangential_damping);
+    let mut p = ContactParams::new(
+        model,
+        l.kn,
+        l.kt,
+        l.gamma_n,
+        l.gamma_t,
+        l.mu,
+        l.tangential_damping,
+    );
     p.limit_damping = l.limit_damping;
     Some(p)
 }
 
-fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<String>) -> Option<LammpsData> {
+fn validate(
+    s: &Scenario,
+    ck: &mut Checker,
+    base_dir: &Path,
+    warnings: &mut Vec<String>,
+) -> Option<LammpsData> {
     let d = &s.domain;
     for a in 0..3 {
         if !(d.lo[a].is_finite() && d.hi[a].is_finite() && d.hi[a] > d.lo[a]) {
-            ck.err("domain.hi", format!("hi must exceed lo on every axis (axis {a}: lo {}, hi {})", d.lo[a], d.hi[a]));
+            ck.err(
+                "domain.hi",
+                format!(
+                    "hi must exceed lo on every axis (axis {a}: lo {}, hi {})",
+                    d.lo[a], d.hi[a]
+                ),
+            );
         }
     }
     // materials
@@ -186,7 +262,10 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     for (i, m) in s.materials.iter().enumerate() {
         finite_pos(ck, &format!("materials[{i}].density"), m.density);
         if s.materials[..i].iter().any(|o| o.name == m.name) {
-            ck.err(format!("materials[{i}].name"), format!("material '{}' defined twice", m.name));
+            ck.err(
+                format!("materials[{i}].name"),
+                format!("material '{}' defined twice", m.name),
+            );
         }
     }
     let material = |name: &str| s.materials.iter().position(|m| m.name == name);
@@ -196,7 +275,13 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     }
     for (name, l) in &s.laws {
         match law_params(l) {
-            None => ck.err(format!("laws.{name}.model"), format!("unknown model '{}' (expected hertz_history, hooke_history or hooke)", l.model)),
+            None => ck.err(
+                format!("laws.{name}.model"),
+                format!(
+                    "unknown model '{}' (expected hertz_history, hooke_history or hooke)",
+                    l.model
+                ),
+            ),
             Some(p) => {
                 for prob in p.validate() {
                     ck.err(format!("laws.{name}"), prob);
@@ -207,25 +292,40 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     for (i, c) in s.contacts.iter().enumerate() {
         for (k, m) in c.materials.iter().enumerate() {
             if material(m).is_none() {
-                ck.err(format!("contacts[{i}].materials[{k}]"), format!("no material named '{m}'"));
+                ck.err(
+                    format!("contacts[{i}].materials[{k}]"),
+                    format!("no material named '{m}'"),
+                );
             }
         }
         if !s.laws.contains_key(&c.law) {
-            ck.err(format!("contacts[{i}].law"), format!("no law named '{}'", c.law));
+            ck.err(
+                format!("contacts[{i}].law"),
+                format!("no law named '{}'", c.law),
+            );
         }
     }
     for (i, w) in d.walls.iter().enumerate() {
         if let Some(l) = &w.law {
             if !s.laws.contains_key(l) {
-                ck.err(format!("domain.walls[{i}].law"), format!("no law named '{l}'"));
+                ck.err(
+                    format!("domain.walls[{i}].law"),
+                    format!("no law named '{l}'"),
+                );
             }
         }
         let a = w.axis.index();
         if d.periodic.contains(&w.axis) {
-            ck.err(format!("domain.walls[{i}].axis"), "a wall normal to a periodic axis");
+            ck.err(
+                format!("domain.walls[{i}].axis"),
+                "a wall normal to a periodic axis",
+            );
         }
         if w.position < d.lo[a] || w.position > d.hi[a] {
-            warnings.push(format!("domain.walls[{i}]: wall at {} lies outside the box", w.position));
+            warnings.push(format!(
+                "domain.walls[{i}]: wall at {} lies outside the box",
+                w.position
+            ));
         }
     }
     if let Some(l) = &d.side_wall_law {
@@ -236,17 +336,26 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     for (i, f) in d.open.iter().enumerate() {
         let (a, _) = f.axis_side();
         if d.periodic.iter().any(|p| p.index() == a) {
-            ck.err(format!("domain.open[{i}]"), "an open face on a periodic axis");
+            ck.err(
+                format!("domain.open[{i}]"),
+                "an open face on a periodic axis",
+            );
         }
     }
     // sizes: largest diameter anywhere
     let mut d_max: f64 = 0.0;
     if let Some(b) = &s.base {
         if b.method != "random_monolayer" {
-            ck.err("base.method", format!("unknown method '{}' (expected random_monolayer)", b.method));
+            ck.err(
+                "base.method",
+                format!("unknown method '{}' (expected random_monolayer)", b.method),
+            );
         }
         if material(&b.material).is_none() {
-            ck.err("base.material", format!("no material named '{}'", b.material));
+            ck.err(
+                "base.material",
+                format!("no material named '{}'", b.material),
+            );
         }
         check_size(ck, "base.size", &b.size);
         d_max = d_max.max(b.size.max_diameter());
@@ -261,7 +370,10 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
             let hi = hi.unwrap_or([d.hi[0], d.hi[1]]);
             for a in 0..2 {
                 if lo[a] < d.lo[a] || hi[a] > d.hi[a] || hi[a] <= lo[a] {
-                    ck.err("base.hi", "the base area must lie inside the box, with hi > lo");
+                    ck.err(
+                        "base.hi",
+                        "the base area must lie inside the box, with hi > lo",
+                    );
                 }
             }
         }
@@ -275,7 +387,15 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
                 for a in &dat.atoms {
                     d_max = d_max.max(a.diameter);
                     if a.kind as usize > s.materials.len() {
-                        ck.err("particles.data_file", format!("atom {} has type {} but only {} materials are defined", a.id, a.kind, s.materials.len()));
+                        ck.err(
+                            "particles.data_file",
+                            format!(
+                                "atom {} has type {} but only {} materials are defined",
+                                a.id,
+                                a.kind,
+                                s.materials.len()
+                            ),
+                        );
                         break;
                     }
                 }
@@ -286,10 +406,16 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     for (i, ins) in s.inserters.iter().enumerate() {
         let key = format!("inserters[{i}]");
         if s.inserters[..i].iter().any(|o| o.name == ins.name) {
-            ck.err(format!("{key}.name"), format!("inserter '{}' defined twice", ins.name));
+            ck.err(
+                format!("{key}.name"),
+                format!("inserter '{}' defined twice", ins.name),
+            );
         }
         if material(&ins.material).is_none() {
-            ck.err(format!("{key}.material"), format!("no material named '{}'", ins.material));
+            ck.err(
+                format!("{key}.material"),
+                format!("no material named '{}'", ins.material),
+            );
         }
         check_size(ck, &format!("{key}.size"), &ins.size);
         d_max = d_max.max(ins.size.max_diameter());
@@ -310,7 +436,13 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
                 break;
             }
             if r.hi[a] - r.lo[a] < ins.size.max_diameter() {
-                ck.err(format!("{key}.region"), format!("the region is thinner than the largest particle on axis {}", ["x", "y", "z"][a]));
+                ck.err(
+                    format!("{key}.region"),
+                    format!(
+                        "the region is thinner than the largest particle on axis {}",
+                        ["x", "y", "z"][a]
+                    ),
+                );
                 break;
             }
         }
@@ -320,7 +452,10 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
             }
             (None, Some(f)) => {
                 if !(f > 0.0 && f <= 0.5) {
-                    ck.err(format!("{key}.volume_fraction"), format!("must be in (0, 0.5] (got {f})"));
+                    ck.err(
+                        format!("{key}.volume_fraction"),
+                        format!("must be in (0, 0.5] (got {f})"),
+                    );
                 }
             }
             _ => ck.err(&key, "give exactly one of mass_rate and volume_fraction"),
@@ -336,7 +471,10 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     let t = &s.time;
     if finite_pos(ck, "time.dt", t.dt) {
         // dt against the shortest contact: the fastest impact is a fall through the box
-        let g = t.gravity.map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()).unwrap_or(s.units.gravity());
+        let g = t
+            .gravity
+            .map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt())
+            .unwrap_or(s.units.gravity());
         let speed = (2.0 * g * (d.hi[2] - d.lo[2]).abs()).sqrt().max(1e-9);
         if d_max > 0.0 {
             for (name, l) in &s.laws {
@@ -345,7 +483,12 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
                     for m in &s.materials {
                         let r = 0.5 * d_max;
                         let mass = m.density * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
-                        let tc = contact_time_estimate(&p, Body { radius: r, mass }, Some(Body { radius: r, mass }), speed);
+                        let tc = contact_time_estimate(
+                            &p,
+                            Body { radius: r, mass },
+                            Some(Body { radius: r, mass }),
+                            speed,
+                        );
                         if tc < worst {
                             worst = tc;
                             worst_m = &m.name;
@@ -375,11 +518,20 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
         let a = p.index();
         let l = d.hi[a] - d.lo[a];
         if d_max > 0.0 && l < 2.0 * (d_max + skin) * (1.0 + 1e-6) {
-            ck.err("domain.periodic", format!("the periodic length {l} along {:?} is below two interaction ranges ({})", p, 2.0 * (d_max + skin)));
+            ck.err(
+                "domain.periodic",
+                format!(
+                    "the periodic length {l} along {:?} is below two interaction ranges ({})",
+                    p,
+                    2.0 * (d_max + skin)
+                ),
+            );
         }
     }
     if d.side_walls && !d.periodic.contains(&Axis::Y) {
-        warnings.push("domain.side_walls: y was not periodic; side walls added at y = lo and y = hi".into());
+        warnings.push(
+            "domain.side_walls: y was not periodic; side walls added at y = lo and y = hi".into(),
+        );
     }
     // stages
     if s.stages.is_empty() {
@@ -388,15 +540,24 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
     for (i, st) in s.stages.iter().enumerate() {
         let key = format!("stages[{i}]");
         if s.stages[..i].iter().any(|o| o.name == st.name) {
-            ck.err(format!("{key}.name"), format!("stage '{}' defined twice", st.name));
+            ck.err(
+                format!("{key}.name"),
+                format!("stage '{}' defined twice", st.name),
+            );
         }
         for (k, n) in st.inserters.iter().enumerate() {
             if !s.inserters.iter().any(|x| &x.name == n) {
-                ck.err(format!("{key}.inserters[{k}]"), format!("no inserter named '{n}'"));
+                ck.err(
+                    format!("{key}.inserters[{k}]"),
+                    format!("no inserter named '{n}'"),
+                );
             }
         }
         if st.max_time.is_none() && st.max_steps.is_none() {
-            ck.err(&key, "give max_time or max_steps (a steady-state criterion alone might never end)");
+            ck.err(
+                &key,
+                "give max_time or max_steps (a steady-state criterion alone might never end)",
+            );
         }
         if let Some(mt) = st.max_time {
             finite_pos(ck, &format!("{key}.max_time"), mt);
@@ -406,7 +567,10 @@ fn validate(s: &Scenario, ck: &mut Checker, base_dir: &Path, warnings: &mut Vec<
         }
         if let Some(sd) = &st.steady {
             finite_pos(ck, &format!("{key}.steady.window"), sd.window);
-            for (n, v) in [("tolerance", sd.tolerance), ("count_tolerance", sd.count_tolerance)] {
+            for (n, v) in [
+                ("tolerance", sd.tolerance),
+                ("count_tolerance", sd.count_tolerance),
+            ] {
                 if let Some(v) = v {
                     finite_pos(ck, &format!("{key}.steady.{n}"), v);
                 }
@@ -442,7 +606,11 @@ pub struct Resolved {
 impl Loaded {
     /// Material index by name.
     pub fn material(&self, name: &str) -> usize {
-        self.scenario.materials.iter().position(|m| m.name == name).expect("validated")
+        self.scenario
+            .materials
+            .iter()
+            .position(|m| m.name == name)
+            .expect("validated")
     }
 
     /// Builds the engine configuration.
@@ -452,9 +620,17 @@ impl Loaded {
         let n = s.materials.len();
         let mut table = ContactTable::uniform(n, law("default"));
         for c in &s.contacts {
-            table.set(self.material(&c.materials[0]), self.material(&c.materials[1]), law(&c.law));
+            table.set(
+                self.material(&c.materials[0]),
+                self.material(&c.materials[1]),
+                law(&c.law),
+            );
         }
-        let wall_default = if s.laws.contains_key("wall") { "wall" } else { "default" };
+        let wall_default = if s.laws.contains_key("wall") {
+            "wall"
+        } else {
+            "default"
+        };
         let d = &s.domain;
         let mut periodic = [false; 3];
         for a in &d.periodic {
@@ -476,8 +652,18 @@ impl Loaded {
         if d.side_walls {
             periodic[1] = false;
             let p = law(d.side_wall_law.as_deref().unwrap_or(wall_default));
-            walls.push(Wall { axis: 1, position: d.lo[1], side: WallSide::Above, params: p });
-            walls.push(Wall { axis: 1, position: d.hi[1], side: WallSide::Below, params: p });
+            walls.push(Wall {
+                axis: 1,
+                position: d.lo[1],
+                side: WallSide::Above,
+                params: p,
+            });
+            walls.push(Wall {
+                axis: 1,
+                position: d.hi[1],
+                side: WallSide::Below,
+                params: p,
+            });
         }
         let outflow = d
             .open
@@ -485,9 +671,17 @@ impl Loaded {
             .map(|f| {
                 let (a, upper) = f.axis_side();
                 if upper {
-                    OutflowRegion { axis: a, above: Some(d.hi[a]), below: None }
+                    OutflowRegion {
+                        axis: a,
+                        above: Some(d.hi[a]),
+                        below: None,
+                    }
                 } else {
-                    OutflowRegion { axis: a, above: None, below: Some(d.lo[a]) }
+                    OutflowRegion {
+                        axis: a,
+                        above: None,
+                        below: Some(d.lo[a]),
+                    }
                 }
             })
             .collect();
@@ -503,7 +697,13 @@ impl Loaded {
                 d_max = d_max.max(a.diameter);
             }
         }
-        let domain = Domain { lo: d.lo, hi: d.hi, periodic, walls, outflow };
+        let domain = Domain {
+            lo: d.lo,
+            hi: d.hi,
+            periodic,
+            walls,
+            outflow,
+        };
         let skin = s.time.skin.unwrap_or(0.1 * d_max);
         let mut config = SimConfig::new(domain, table, s.time.dt, skin);
         config.gravity = s.time.gravity.unwrap_or([0.0, 0.0, -s.units.gravity()]);
@@ -578,14 +778,20 @@ max_time = 0.01
     fn unknown_key_names_line_and_key() {
         let t = MINIMAL.replace("mu = 0.5", "mu = 0.5\nfriction = 0.3");
         let p = problems(&t);
-        assert!(p.starts_with("s.toml:22:1: laws.default.friction: unknown field `friction`"), "{p}");
+        assert!(
+            p.starts_with("s.toml:22:1: laws.default.friction: unknown field `friction`"),
+            "{p}"
+        );
     }
 
     #[test]
     fn wrong_type_names_line_and_key() {
         let t = MINIMAL.replace("density = 2.5", "density = \"heavy\"");
         let p = problems(&t);
-        assert!(p.starts_with("s.toml:16:11: materials[0].density: invalid type: string"), "{p}");
+        assert!(
+            p.starts_with("s.toml:16:11: materials[0].density: invalid type: string"),
+            "{p}"
+        );
     }
 
     #[test]
@@ -595,10 +801,23 @@ max_time = 0.01
             .replace("hi = [0.5, 1.0, 1.9]", "hi = [0.5, 1.0, 2.9]")
             .replace("dt = 1e-5", "dt = 1e-3");
         let p = problems(&t);
-        assert!(p.contains("s.toml:25:1: inserters[0].region: the region lies outside the box on axis z"), "{p}");
-        assert!(p.contains("s.toml:27:25: inserters[0].size.diameter: must be a positive number (got -0.1)"), "{p}");
+        assert!(
+            p.contains(
+                "s.toml:25:1: inserters[0].region: the region lies outside the box on axis z"
+            ),
+            "{p}"
+        );
+        assert!(
+            p.contains(
+                "s.toml:27:25: inserters[0].size.diameter: must be a positive number (got -0.1)"
+            ),
+            "{p}"
+        );
         let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-3");
         let p = problems(&t);
-        assert!(p.contains("s.toml:13:1: time.dt: dt = 0.001 is far above the contact time"), "{p}");
+        assert!(
+            p.contains("s.toml:13:1: time.dt: dt = 0.001 is far above the contact time"),
+            "{p}"
+        );
     }
 }

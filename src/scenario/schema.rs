@@ -283,7 +283,9 @@ impl SizeSpec {
     pub fn max_diameter(&self) -> f64 {
         match self {
             SizeSpec::Mono { diameter } => *diameter,
-            SizeSpec::Uniform { max, .. } | SizeSpec::Gaussian { max, .. } | SizeSpec::Lognormal { max, .. } => *max,
+            SizeSpec::Uniform { max, .. }
+            | SizeSpec::Gaussian { max, .. }
+            | SizeSpec::Lognormal { max, .. } => *max,
             SizeSpec::Discrete { diameters, .. } => diameters.iter().cloned().fold(0.0, f64::max),
         }
     }
@@ -291,8 +293,12 @@ impl SizeSpec {
     pub fn min_diameter(&self) -> f64 {
         match self {
             SizeSpec::Mono { diameter } => *diameter,
-            SizeSpec::Uniform { min, .. } | SizeSpec::Gaussian { min, .. } | SizeSpec::Lognormal { min, .. } => *min,
-            SizeSpec::Discrete { diameters, .. } => diameters.iter().cloned().fold(f64::INFINITY, f64::min),
+            SizeSpec::Uniform { min, .. }
+            | SizeSpec::Gaussian { min, .. }
+            | SizeSpec::Lognormal { min, .. } => *min,
+            SizeSpec::Discrete { diameters, .. } => {
+                diameters.iter().cloned().fold(f64::INFINITY, f64::min)
+            }
         }
     }
 }

@@ -73,14 +73,24 @@ impl<'a> Node<'a> {
             _ => None,
         };
         match (k, table, self) {
-            (Key::Name(n), Some(t), _) => t.get_key_value(n).map(|(key, it)| (Node::Item(it), key.span())),
-            (Key::Index(i), _, Node::Item(Item::ArrayOfTables(a))) => a.get(*i).map(|t| (Node::Table(t), t.span())),
-            (Key::Name(n), None, Node::Item(Item::Value(Value::InlineTable(t))) | Node::Value(Value::InlineTable(t))) => {
-                t.get_key_value(n).map(|(key, v)| (Node::Item(v), key.span().or(v.span())))
+            (Key::Name(n), Some(t), _) => t
+                .get_key_value(n)
+                .map(|(key, it)| (Node::Item(it), key.span())),
+            (Key::Index(i), _, Node::Item(Item::ArrayOfTables(a))) => {
+                a.get(*i).map(|t| (Node::Table(t), t.span()))
             }
-            (Key::Index(i), None, Node::Item(Item::Value(Value::Array(a))) | Node::Value(Value::Array(a))) => {
-                a.get(*i).map(|v| (Node::Value(v), v.span()))
-            }
+            (
+                Key::Name(n),
+                None,
+                Node::Item(Item::Value(Value::InlineTable(t))) | Node::Value(Value::InlineTable(t)),
+            ) => t
+                .get_key_value(n)
+                .map(|(key, v)| (Node::Item(v), key.span().or(v.span()))),
+            (
+                Key::Index(i),
+                None,
+                Node::Item(Item::Value(Value::Array(a))) | Node::Value(Value::Array(a)),
+            ) => a.get(*i).map(|v| (Node::Value(v), v.span())),
             _ => None,
         }
     }
@@ -91,10 +101,12 @@ impl<'a> Node<'a> {
             Node::Table(t) | Node::Item(Item::Table(t)) => {
                 for (k, it) in t.iter() {
                     // from the key to the end of its value
-                    let span = t.get_key_value(k).and_then(|(key, it)| match (key.span(), it.span()) {
-                        (Some(a), Some(b)) => Some(a.start.min(b.start)..a.end.max(b.end)),
-                        (a, b) => a.or(b),
-                    });
+                    let span =
+                        t.get_key_value(k)
+                            .and_then(|(key, it)| match (key.span(), it.span()) {
+                                (Some(a), Some(b)) => Some(a.start.min(b.start)..a.end.max(b.end)),
+                                (a, b) => a.or(b),
+                            });
                     out.push((Key::Name(k.to_string()), Node::Item(it), span));
                 }
             }
@@ -106,10 +118,12 @@ impl<'a> Node<'a> {
             Node::Item(Item::Value(v)) | Node::Value(v) => match v {
                 Value::InlineTable(t) => {
                     for (k, v) in t.iter() {
-                        let span = t.get_key_value(k).and_then(|(key, v)| v.span().or(key.span()).map(|s| {
-                            let start = key.span().map_or(s.start, |ks| ks.start.min(s.start));
-                            start..s.end
-                        }));
+                        let span = t.get_key_value(k).and_then(|(key, v)| {
+                            v.span().or(key.span()).map(|s| {
+                                let start = key.span().map_or(s.start, |ks| ks.start.min(s.start));
+                                start..s.end
+                            })
+                        });
                         out.push((Key::Name(k.to_string()), Node::Value(v), span));
                     }
                 }
@@ -148,8 +162,13 @@ pub fn path_at(doc: &Document<String>, offset: usize) -> Vec<Key> {
     let mut node = Node::Item(doc.as_item());
     'down: loop {
         for (k, child, span) in node.children() {
-            let inside = span.as_ref().is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1));
-            let table_like = matches!(child, Node::Table(_) | Node::Item(Item::Table(_)) | Node::Item(Item::ArrayOfTables(_)));
+            let inside = span
+                .as_ref()
+                .is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1));
+            let table_like = matches!(
+                child,
+                Node::Table(_) | Node::Item(Item::Table(_)) | Node::Item(Item::ArrayOfTables(_))
+            );
             if inside || (table_like && contains_offset(child, offset)) {
                 path.push(k);
                 node = child;
@@ -163,7 +182,8 @@ pub fn path_at(doc: &Document<String>, offset: usize) -> Vec<Key> {
 
 fn contains_offset(node: Node, offset: usize) -> bool {
     node.children().into_iter().any(|(_, c, span)| {
-        span.is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1)) || contains_offset(c, offset)
+        span.is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1))
+            || contains_offset(c, offset)
     })
 }
 

@@ -69,30 +69,68 @@ impl Sample {
         b.extend(self.periodic.iter().map(|&p| p as u8));
         b.extend_from_slice(&(n as u64).to_le_bytes());
         b.extend_from_slice(&(m as u64).to_le_bytes());
-        self.id.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.radius.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.mass.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.id
+            .iter()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.radius
+            .iter()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.mass
+            .iter()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
         b.extend(self.frozen.iter().map(|&f| f as u8));
-        self.x.iter().flatten().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.v.iter().flatten().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.contact_a.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.contact_b.iter().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.contact_force.iter().flatten().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
-        self.contact_branch.iter().flatten().for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.x
+            .iter()
+            .flatten()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.v
+            .iter()
+            .flatten()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.contact_a
+            .iter()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.contact_b
+            .iter()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.contact_force
+            .iter()
+            .flatten()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+        self.contact_branch
+            .iter()
+            .flatten()
+            .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
         b
     }
 
     /// Parses a file's bytes (`path` for messages).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
-        let mut r = Reader { b: bytes, at: 0, path };
+        let mut r = Reader {
+            b: bytes,
+            at: 0,
+            path,
+        };
         if r.take(8)? != MAGIC {
-            return Err(FormatError::parse(path, 0, "not a Talus sample file (bad magic)"));
+            return Err(FormatError::parse(
+                path,
+                0,
+                "not a Talus sample file (bad magic)",
+            ));
         }
         let version = r.u32()?;
         if version != VERSION {
-            return Err(FormatError::parse(path, 0, format!("sample format version {version}, expected {VERSION}")));
+            return Err(FormatError::parse(
+                path,
+                0,
+                format!("sample format version {version}, expected {VERSION}"),
+            ));
         }
-        let mut s = Sample { step: r.u64()?, time: r.f64()?, ..Default::default() };
+        let mut s = Sample {
+            step: r.u64()?,
+            time: r.f64()?,
+            ..Default::default()
+        };
         for a in 0..3 {
             s.lo[a] = r.f64()?;
         }
@@ -106,12 +144,18 @@ impl Sample {
         let m = r.u64()? as usize;
         let need = n * 37 + m * 32;
         if bytes.len() - r.at != need {
-            return Err(FormatError::parse(path, 0, format!("sample file size does not match {n} particles and {m} contacts")));
+            return Err(FormatError::parse(
+                path,
+                0,
+                format!("sample file size does not match {n} particles and {m} contacts"),
+            ));
         }
         s.id = (0..n).map(|_| r.u32()).collect::<Result<_>>()?;
         s.radius = (0..n).map(|_| r.f32()).collect::<Result<_>>()?;
         s.mass = (0..n).map(|_| r.f32()).collect::<Result<_>>()?;
-        s.frozen = (0..n).map(|_| r.take(1).map(|b| b[0] != 0)).collect::<Result<_>>()?;
+        s.frozen = (0..n)
+            .map(|_| r.take(1).map(|b| b[0] != 0))
+            .collect::<Result<_>>()?;
         s.x = (0..n).map(|_| r.f32x3()).collect::<Result<_>>()?;
         s.v = (0..n).map(|_| r.f32x3()).collect::<Result<_>>()?;
         s.contact_a = (0..m).map(|_| r.u32()).collect::<Result<_>>()?;
@@ -172,7 +216,11 @@ pub fn list_samples(run_dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     for e in rd {
         let e = e.map_err(|err| FormatError::io(&dir, err))?;
         let name = e.file_name().to_string_lossy().into_owned();
-        if let Some(step) = name.strip_prefix("sample.").and_then(|s| s.strip_suffix(".bin")).and_then(|s| s.parse::<u64>().ok()) {
+        if let Some(step) = name
+            .strip_prefix("sample.")
+            .and_then(|s| s.strip_suffix(".bin"))
+            .and_then(|s| s.parse::<u64>().ok())
+        {
             out.push((step, e.path()));
         }
     }
@@ -211,7 +259,9 @@ mod tests {
         let b = s.to_bytes();
         let back = Sample::from_bytes(Path::new("x.bin"), &b).unwrap();
         assert_eq!(back, s);
-        let e = Sample::from_bytes(Path::new("x.bin"), &b[..b.len() - 1]).unwrap_err().to_string();
+        let e = Sample::from_bytes(Path::new("x.bin"), &b[..b.len() - 1])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("does not match"), "{e}");
     }
 }
