@@ -250,6 +250,13 @@ fn steady(st: &StageSpec, rs: &RunnerState, step: u64, dt: f64) -> Option<(f64, 
     ok.then_some((inflow, outflow))
 }
 
+/// `engine time this session: ... s (neighbor 40.1%, pair ...)` for the log.
+fn phase_summary(t: &Timers) -> String {
+    let total = t.total().max(1e-300);
+    let parts: Vec<String> = t.named().iter().map(|(n, v)| format!("{n} {:.1}%", 100.0 * v / total)).collect();
+    format!("engine time this session: {:.1} s ({})", t.total(), parts.join(", "))
+}
+
 /// Runs (or resumes) a scenario.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunOutcome> {
     let s = &loaded.scenario;
@@ -664,6 +671,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             if let Some(b) = log.bar.take() {
                 b.abandon();
             }
+            log.line(&phase_summary(&sim.timers));
             let what = if intr {
                 "interrupted"
             } else {
@@ -694,6 +702,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         sim.time(),
         sim.particles.len()
     ));
+    log.line(&phase_summary(&sim.timers));
     Ok(RunOutcome::Finished {
         checksum: sim.checksum(),
         step: sim.step,
