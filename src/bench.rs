@@ -35,7 +35,10 @@ pub fn bed_simulation(n: usize) -> Simulation {
     if n < xs.len() {
         xs.sort_by(f64::total_cmp);
         let cut = xs[n];
-        let keep: Vec<ParticleInit> = (0..p.len()).filter(|&s| p.x[s][0] < cut).map(|s| p.get(s)).collect();
+        let keep: Vec<ParticleInit> = (0..p.len())
+            .filter(|&s| p.x[s][0] < cut)
+            .map(|s| p.get(s))
+            .collect();
         sim = Simulation::new(sim.config.clone(), &keep);
     }
     sim
@@ -144,7 +147,9 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let t0 = Instant::now();
     sim.setup();
     let setup_s = t0.elapsed().as_secs_f64();
-    let bytes_per_particle = heap.zip(bytes_before).map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
+    let bytes_per_particle = heap
+        .zip(bytes_before)
+        .map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
     let timers0 = sim.timers;
     let builds0 = sim.neighbor.builds;
     let parts0 = sim.neighbor.build_seconds;

@@ -181,13 +181,20 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
             print!("{}", talus::contact_report::scenario_report(&loaded));
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Bench { case, steps, particles }) => {
+        Some(Command::Bench {
+            case,
+            steps,
+            particles,
+        }) => {
             let sim = match case.as_str() {
                 "heap" => talus::bench::heap_bench_simulation(1),
                 "bed" => talus::bench::bed_simulation(particles),
                 other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
             };
-            let heap: talus::bench::HeapCounters = (talus::alloc_count::allocations, talus::alloc_count::live_bytes);
+            let heap: talus::bench::HeapCounters = (
+                talus::alloc_count::allocations,
+                talus::alloc_count::live_bytes,
+            );
             let r = talus::bench::run_bench(sim, steps, Some(heap));
             println!("{}", talus::bench::report(&case, &r));
             if case == "heap" && steps == 2000 {

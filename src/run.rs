@@ -253,8 +253,16 @@ fn steady(st: &StageSpec, rs: &RunnerState, step: u64, dt: f64) -> Option<(f64, 
 /// `engine time this session: ... s (neighbor 40.1%, pair ...)` for the log.
 fn phase_summary(t: &Timers) -> String {
     let total = t.total().max(1e-300);
-    let parts: Vec<String> = t.named().iter().map(|(n, v)| format!("{n} {:.1}%", 100.0 * v / total)).collect();
-    format!("engine time this session: {:.1} s ({})", t.total(), parts.join(", "))
+    let parts: Vec<String> = t
+        .named()
+        .iter()
+        .map(|(n, v)| format!("{n} {:.1}%", 100.0 * v / total))
+        .collect();
+    format!(
+        "engine time this session: {:.1} s ({})",
+        t.total(),
+        parts.join(", ")
+    )
 }
 
 /// Runs (or resumes) a scenario.

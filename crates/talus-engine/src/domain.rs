@@ -42,7 +42,11 @@ pub struct Domain {
 impl Domain {
     /// Box length along each axis.
     pub fn length(&self) -> Vec3 {
-        [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]
+        [
+            self.hi[0] - self.lo[0],
+            self.hi[1] - self.lo[1],
+            self.hi[2] - self.lo[2],
+        ]
     }
 
     /// Wraps a coordinate into `[lo, hi)` on periodic axes, as LAMMPS `Domain::pbc` does.

@@ -26,6 +26,8 @@ pub use contact::{ContactModel, ContactParams};
 pub use domain::{Domain, OutflowRegion};
 pub use particles::{ParticleInit, Particles};
 pub use query::Contact;
-pub use simulation::{BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats};
+pub use simulation::{
+    BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats,
+};
 pub use timers::Timers;
 pub use wall::{Wall, WallSide};

@@ -38,7 +38,13 @@ impl Simulation {
                     continue;
                 }
                 let f = nl.lower_force[nl.partner_pos[q] as usize].force;
-                out.push(Contact { a: p.id[i], b: Some(nl.partner_id[q]), wall: 0, force: f, branch: d });
+                out.push(Contact {
+                    a: p.id[i],
+                    b: Some(nl.partner_id[q]),
+                    wall: 0,
+                    force: f,
+                    branch: d,
+                });
             }
         }
         for i in 0..p.n_local {
@@ -53,8 +59,25 @@ impl Simulation {
                 // recompute the wall force without touching the history
                 let mut h = p.wall_history[i * p.n_walls + w];
                 let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
-                wall.apply(p.x[i], p.v[i], p.omega[i], p.radius[i], p.mass[i], &mut h, &mut f, &mut t, false, self.config.dt);
-                out.push(Contact { a: p.id[i], b: None, wall: w, force: f, branch: d });
+                wall.apply(
+                    p.x[i],
+                    p.v[i],
+                    p.omega[i],
+                    p.radius[i],
+                    p.mass[i],
+                    &mut h,
+                    &mut f,
+                    &mut t,
+                    false,
+                    self.config.dt,
+                );
+                out.push(Contact {
+                    a: p.id[i],
+                    b: None,
+                    wall: w,
+                    force: f,
+                    branch: d,
+                });
             }
         }
         out
