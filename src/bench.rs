@@ -4,7 +4,10 @@
 use crate::lammps_io::particles_from_data;
 use std::path::Path;
 use std::time::Instant;
-use talus_engine::{ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall, WallSide};
+use talus_engine::{
+    ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall,
+    WallSide,
+};
 use talus_formats::io::text_from_bytes;
 use talus_formats::lammps::LammpsData;
 
@@ -34,8 +37,18 @@ pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
         hi: [13.0, data.lo[1] + ly * copies_y as f64, data.hi[2]],
         periodic: [false, true, false],
         walls: vec![
-            Wall { axis: 2, position: 0.0, side: WallSide::Above, params: law },
-            Wall { axis: 0, position: 0.0, side: WallSide::Above, params: law },
+            Wall {
+                axis: 2,
+                position: 0.0,
+                side: WallSide::Above,
+                params: law,
+            },
+            Wall {
+                axis: 0,
+                position: 0.0,
+                side: WallSide::Above,
+                params: law,
+            },
         ],
         outflow: vec![],
     };
@@ -128,10 +141,18 @@ pub fn run_bench(mut sim: Simulation, steps: u64) -> BenchResult {
 pub fn report(name: &str, r: &BenchResult) -> String {
     let mut s = String::new();
     use std::fmt::Write;
-    let _ = writeln!(s, "talus bench {name}: {} particles, {} steps, {} threads", r.particles, r.steps, r.threads);
+    let _ = writeln!(
+        s,
+        "talus bench {name}: {} particles, {} steps, {} threads",
+        r.particles, r.steps, r.threads
+    );
     let _ = writeln!(s, "setup: {:.3} s; steps: {:.3} s", r.setup_s, r.run_s);
     let _ = writeln!(s, "particle-steps per second: {:.4e}", r.rate());
-    let _ = writeln!(s, "time per particle-step: {:.1} ns", 1e9 * r.run_s / (r.particles as f64 * r.steps as f64));
+    let _ = writeln!(
+        s,
+        "time per particle-step: {:.1} ns",
+        1e9 * r.run_s / (r.particles as f64 * r.steps as f64)
+    );
     let total = r.phases.total().max(1e-300);
     let _ = write!(s, "phases:");
     for (n, t) in r.phases.named() {
@@ -143,7 +164,11 @@ pub fn report(name: &str, r: &BenchResult) -> String {
         "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s",
         r.build_parts[0], r.build_parts[1], r.build_parts[2], r.build_parts[3], r.build_parts[4]
     );
-    let _ = writeln!(s, "neighbour builds: {}; pairs in half list: {}; contacts: {}", r.builds, r.pairs, r.contacts);
+    let _ = writeln!(
+        s,
+        "neighbour builds: {}; pairs in half list: {}; contacts: {}",
+        r.builds, r.pairs, r.contacts
+    );
     let _ = writeln!(s, "mobile kinetic energy: {:.7}", r.kinetic_energy);
     let _ = write!(s, "state checksum: {:016x}", r.checksum);
     s

@@ -6,7 +6,10 @@ use talus_formats::lammps::{DataAtom, DumpAtom, LammpsData};
 /// Engine particles of a data file (`atom_style sphere`); types listed in `frozen_types`
 /// (1-based, as in the file) are frozen. Masses follow LAMMPS `read_data` bit for bit.
 pub fn particles_from_data(data: &LammpsData, frozen_types: &[u32]) -> Vec<ParticleInit> {
-    data.atoms.iter().map(|a| particle_from_atom(a, frozen_types.contains(&a.kind))).collect()
+    data.atoms
+        .iter()
+        .map(|a| particle_from_atom(a, frozen_types.contains(&a.kind)))
+        .collect()
 }
 
 /// One data-file atom as an engine particle.

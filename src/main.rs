@@ -2,7 +2,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "talus", version, about = "DEM simulator and rheology toolkit for granular surface flows")]
+#[command(
+    name = "talus",
+    version,
+    about = "DEM simulator and rheology toolkit for granular surface flows"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -39,9 +43,16 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Bench { case, threads, steps, copies } => {
+        Command::Bench {
+            case,
+            threads,
+            steps,
+            copies,
+        } => {
             if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new().num_threads(n).build_global()?;
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build_global()?;
             }
             let copies = match case.as_str() {
                 "heap" => 1,

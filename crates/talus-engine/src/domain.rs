@@ -42,10 +42,15 @@ pub struct Domain {
 impl Domain {
     /// Box length along each axis.
     pub fn length(&self) -> Vec3 {
-        [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]
+        [
+            self.hi[0] - self.lo[0],
+            self.hi[1] - self.lo[1],
+            self.hi[2] - self.lo[2],
+        ]
     }
 
     /// Wraps a coordinate into `[lo, hi)` on periodic axes, as LAMMPS `Domain::pbc` does.
+    #[allow(clippy::needless_range_loop)] // one axis of four arrays at a time
     pub fn wrap(&self, x: &mut Vec3) {
         for a in 0..3 {
             if !self.periodic[a] {

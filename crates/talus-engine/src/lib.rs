@@ -24,6 +24,8 @@ pub mod wall;
 pub use contact::{ContactModel, ContactParams};
 pub use domain::{Domain, OutflowRegion};
 pub use particles::{ParticleInit, Particles};
-pub use simulation::{BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats};
+pub use simulation::{
+    BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats,
+};
 pub use timers::Timers;
 pub use wall::{Wall, WallSide};

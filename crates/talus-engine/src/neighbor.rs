@@ -64,7 +64,6 @@ struct ChunkRows {
     hits: Vec<u32>,
 }
 
-
 /// The neighbour lists and pair states.
 #[derive(Default, Debug)]
 pub struct NeighborList {
@@ -131,7 +130,10 @@ pub fn separation(p: &Particles, i: usize, j: usize) -> Vec3 {
 impl NeighborList {
     /// An empty list with the given skin.
     pub fn new(skin: f64) -> Self {
-        NeighborList { skin, ..Default::default() }
+        NeighborList {
+            skin,
+            ..Default::default()
+        }
     }
 
     /// Number of pairs in the half list.
@@ -143,7 +145,8 @@ impl NeighborList {
     /// increasing id).
     #[inline(always)]
     pub fn lower_range(&self, j: usize) -> std::ops::Range<usize> {
-        (self.full_start[j] - self.pair_start[j]) as usize..(self.full_start[j + 1] - self.pair_start[j + 1]) as usize
+        (self.full_start[j] - self.pair_start[j]) as usize
+            ..(self.full_start[j + 1] - self.pair_start[j + 1]) as usize
     }
 
     /// Keeps the current pairs as the "previous build" from which the next build takes
@@ -304,15 +307,18 @@ impl NeighborList {
         };
         let avx2 = has_avx2();
         let skin = self.skin;
-        self.chunk_rows[..nchunks].par_iter_mut().enumerate().for_each(|(c, buf)| {
-            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU has AVX2 (checked at run time).
-                return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
-            }
-            full_rows_chunk(p, &grid, skin, range, buf)
-        });
+        self.chunk_rows[..nchunks]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(c, buf)| {
+                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: the CPU has AVX2 (checked at run time).
+                    return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
+                }
+                full_rows_chunk(p, &grid, skin, range, buf)
+            });
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row)
         self.full_start.clear();
@@ -355,22 +361,39 @@ impl NeighborList {
                 history: SharedMut::new(&mut self.history),
                 statics: SharedMut::new(&mut self.statics),
             };
-            let old = OldRows { start: &self.old_pair_start, id: &self.old_partner_id, history: &self.old_history };
+            let old = OldRows {
+                start: &self.old_pair_start,
+                id: &self.old_partner_id,
+                history: &self.old_history,
+            };
             let (full_start, pair_start) = (&self.full_start, &self.pair_start);
-            self.chunk_rows[..nchunks].par_iter().enumerate().for_each(|(c, buf)| {
-                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-                // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
-                unsafe { place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types) }
-            });
+            self.chunk_rows[..nchunks]
+                .par_iter()
+                .enumerate()
+                .for_each(|(c, buf)| {
+                    let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                    // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
+                    unsafe {
+                        place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types)
+                    }
+                });
         }
         lap(3, &mut times);
         // 4. where each pair's force goes in its partner's row
         {
             let partner_pos = SharedMut::new(&mut self.partner_pos);
-            let lists = Lists { full_start: &self.full_start, full_id: &self.full_id, pair_start: &self.pair_start, partner: &self.partner };
+            let lists = Lists {
+                full_start: &self.full_start,
+                full_id: &self.full_id,
+                pair_start: &self.pair_start,
+                partner: &self.partner,
+            };
             (0..nchunks).into_par_iter().for_each(|c| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-                let (ps, pe) = (lists.pair_start[range.start] as usize, lists.pair_start[range.end] as usize);
+                let (ps, pe) = (
+                    lists.pair_start[range.start] as usize,
+                    lists.pair_start[range.end] as usize,
+                );
                 // SAFETY: disjoint ranges per chunk.
                 let out = unsafe { partner_pos.range(ps, pe) };
                 partner_pos_chunk(p, range, &lists, out);
@@ -415,7 +438,13 @@ fn has_avx2() -> bool {
 /// into a fused multiply-add, so vector and scalar arithmetic round alike).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn full_rows_chunk_avx2(p: &Particles, grid: &Grid, skin: f64, range: std::ops::Range<usize>, buf: &mut ChunkRows) {
+unsafe fn full_rows_chunk_avx2(
+    p: &Particles,
+    grid: &Grid,
+    skin: f64,
+    range: std::ops::Range<usize>,
+    buf: &mut ChunkRows,
+) {
     full_rows_chunk(p, grid, skin, range, buf)
 }
 
@@ -446,7 +475,13 @@ struct Lists<'a> {
 /// The candidates of each of the nine rows of three cells around the particle are
 /// contiguous in the binned arrays and tested without branches.
 #[inline(always)]
-fn full_rows_chunk(p: &Particles, grid: &Grid, skin: f64, range: std::ops::Range<usize>, buf: &mut ChunkRows) {
+fn full_rows_chunk(
+    p: &Particles,
+    grid: &Grid,
+    skin: f64,
+    range: std::ops::Range<usize>,
+    buf: &mut ChunkRows,
+) {
     let dims = grid.dims;
     let b = grid.binned;
     buf.entries.clear();
@@ -466,7 +501,10 @@ fn full_rows_chunk(p: &Particles, grid: &Grid, skin: f64, range: std::ops::Range
                 let row = (z * dims[1] + y) * dims[0];
                 let c0 = row + cx.saturating_sub(1);
                 let c1 = row + (cx + 1).min(dims[0] - 1);
-                let (s0, s1) = (grid.cell_start[c0] as usize, grid.cell_start[c1 + 1] as usize);
+                let (s0, s1) = (
+                    grid.cell_start[c0] as usize,
+                    grid.cell_start[c1 + 1] as usize,
+                );
                 if buf.hits.len() < hits + (s1 - s0) {
                     buf.hits.resize(hits + (s1 - s0) + 64, 0);
                 }
@@ -512,10 +550,21 @@ unsafe fn place_rows_chunk(
     out: &RowsOut,
     n_types: usize,
 ) {
-    let (fs, fe) = (full_start[range.start] as usize, full_start[range.end] as usize);
-    let (ps, pe) = (pair_start[range.start] as usize, pair_start[range.end] as usize);
+    let (fs, fe) = (
+        full_start[range.start] as usize,
+        full_start[range.end] as usize,
+    );
+    let (ps, pe) = (
+        pair_start[range.start] as usize,
+        pair_start[range.end] as usize,
+    );
     let (fslot, fid) = (out.full_slot.range(fs, fe), out.full_id.range(fs, fe));
-    let (own, par, pid, hist) = (out.owner.range(ps, pe), out.partner.range(ps, pe), out.partner_id.range(ps, pe), out.history.range(ps, pe));
+    let (own, par, pid, hist) = (
+        out.owner.range(ps, pe),
+        out.partner.range(ps, pe),
+        out.partner_id.range(ps, pe),
+        out.history.range(ps, pe),
+    );
     let statics = out.statics.range(ps, pe);
     for (k, &(id, slot)) in buf.entries.iter().enumerate() {
         fid[k] = id;
@@ -527,7 +576,10 @@ unsafe fn place_rows_chunk(
         let tail = re - (qe - qs);
         let prev = p.prev_row[i];
         let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
-            (old.start[prev as usize] as usize, old.start[prev as usize + 1] as usize)
+            (
+                old.start[prev as usize] as usize,
+                old.start[prev as usize + 1] as usize,
+            )
         } else {
             (0, 0)
         };
@@ -538,10 +590,19 @@ unsafe fn place_rows_chunk(
             while os < oe && old.id[os] < fid[k] {
                 os += 1;
             }
-            hist[q] = if os < oe && old.id[os] == fid[k] { old.history[os] } else { ZERO };
+            hist[q] = if os < oe && old.id[os] == fid[k] {
+                old.history[os]
+            } else {
+                ZERO
+            };
             let j = fslot[k] as usize;
             statics[q] = PairStatic {
-                meff: crate::contact::effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]),
+                meff: crate::contact::effective_mass(
+                    p.mass[i],
+                    p.mass[j],
+                    p.frozen[i],
+                    p.frozen[j],
+                ),
                 radi: p.radius[i],
                 radj: p.radius[j],
                 law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
@@ -563,7 +624,9 @@ fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, ou
             let j = p.source[l.partner[q] as usize] as usize;
             let (rs, re) = (l.full_start[j] as usize, l.full_start[j + 1] as usize);
             let lower = (re - rs) - (l.pair_start[j + 1] - l.pair_start[j]) as usize;
-            let pos = l.full_id[rs..rs + lower].binary_search(&idi).expect("neighbour rows are symmetric");
+            let pos = l.full_id[rs..rs + lower]
+                .binary_search(&idi)
+                .expect("neighbour rows are symmetric");
             out[q - ps] = (rs + pos) as u32 - l.pair_start[j];
         }
     }
@@ -572,7 +635,13 @@ fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, ou
 /// Builds the periodic ghosts of the locals: every particle within `halo` of a periodic
 /// face is copied to the other side, axis after axis (so edges and corners get their
 /// images too, from the ghosts of the earlier axes).
-pub fn build_periodic_ghosts(p: &mut Particles, lo: Vec3, hi: Vec3, periodic: [bool; 3], halo: f64) {
+pub fn build_periodic_ghosts(
+    p: &mut Particles,
+    lo: Vec3,
+    hi: Vec3,
+    periodic: [bool; 3],
+    halo: f64,
+) {
     p.clear_ghosts();
     for a in 0..3 {
         if !periodic[a] {

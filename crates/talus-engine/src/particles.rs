@@ -97,7 +97,10 @@ pub struct Particles {
 impl Particles {
     /// An empty store for a domain with `n_walls` walls.
     pub fn new(n_walls: usize) -> Self {
-        Particles { n_walls, ..Default::default() }
+        Particles {
+            n_walls,
+            ..Default::default()
+        }
     }
 
     /// Number of locals.
@@ -148,7 +151,8 @@ impl Particles {
         self.frozen.push(p.frozen);
         self.shift.push(ZERO);
         self.source.push(slot as u32);
-        self.wall_history.extend(std::iter::repeat_n(ZERO, self.n_walls));
+        self.wall_history
+            .extend(std::iter::repeat_n(ZERO, self.n_walls));
         self.x_at_build.push(p.x);
         self.prev_row.push(NONE);
         self.n_local += 1;
@@ -283,7 +287,9 @@ impl Particles {
             scratch.vecs.clear();
             for &o in order {
                 let o = o as usize;
-                scratch.vecs.extend_from_slice(&self.wall_history[o * w..(o + 1) * w]);
+                scratch
+                    .vecs
+                    .extend_from_slice(&self.wall_history[o * w..(o + 1) * w]);
             }
             std::mem::swap(&mut self.wall_history, &mut scratch.vecs);
         }

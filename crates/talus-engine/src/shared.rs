@@ -15,7 +15,11 @@ unsafe impl<T: Send> Sync for SharedMut<'_, T> {}
 impl<'a, T> SharedMut<'a, T> {
     /// Wraps `s`; the borrow lasts as long as the wrapper.
     pub fn new(s: &'a mut [T]) -> Self {
-        SharedMut { ptr: s.as_mut_ptr(), len: s.len(), _life: PhantomData }
+        SharedMut {
+            ptr: s.as_mut_ptr(),
+            len: s.len(),
+            _life: PhantomData,
+        }
     }
 
     /// The sub-slice `start..end`.
@@ -24,7 +28,10 @@ impl<'a, T> SharedMut<'a, T> {
     /// No two live sub-slices obtained from the same wrapper may overlap.
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn range(&self, start: usize, end: usize) -> &mut [T] {
-        assert!(start <= end && end <= self.len, "SharedMut range out of bounds");
+        assert!(
+            start <= end && end <= self.len,
+            "SharedMut range out of bounds"
+        );
         std::slice::from_raw_parts_mut(self.ptr.add(start), end - start)
     }
 

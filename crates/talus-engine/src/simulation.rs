@@ -39,7 +39,10 @@ pub struct ContactTable {
 impl ContactTable {
     /// The same law for every pair of `n_types` types.
     pub fn uniform(n_types: usize, p: ContactParams) -> Self {
-        ContactTable { n_types, params: vec![p; n_types * n_types] }
+        ContactTable {
+            n_types,
+            params: vec![p; n_types * n_types],
+        }
     }
 
     /// Sets the law of types `a` and `b` (both orders).
@@ -132,7 +135,11 @@ pub struct BlowUp {
 
 impl std::fmt::Display for BlowUp {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "blow-up at step {}: {} (particle ids {:?})", self.step, self.cause, self.ids)
+        write!(
+            f,
+            "blow-up at step {}: {} (particle ids {:?})",
+            self.step, self.cause, self.ids
+        )
     }
 }
 
@@ -231,14 +238,19 @@ impl Simulation {
     pub fn from_state(config: SimConfig, state: &EngineState) -> Self {
         let mut sim = Simulation::new(config, &state.particles);
         let w = sim.particles.n_walls;
-        assert_eq!(state.wall_history.len(), state.particles.len() * w, "wall history size");
+        assert_eq!(
+            state.wall_history.len(),
+            state.particles.len() * w,
+            "wall history size"
+        );
         for (k, (f, t)) in state.force_torque.iter().enumerate() {
             sim.particles.force[k] = *f;
             sim.particles.torque[k] = *t;
         }
         sim.particles.x_at_build.clone_from(&state.x_at_build);
         sim.particles.wall_history.clone_from(&state.wall_history);
-        sim.neighbor.install_history_rows(&mut sim.particles, &state.pair_history);
+        sim.neighbor
+            .install_history_rows(&mut sim.particles, &state.pair_history);
         sim.neighbor.builds = state.builds;
         sim.step = state.step;
         sim.counters = state.counters;
@@ -250,7 +262,10 @@ impl Simulation {
     pub fn state(&self) -> EngineState {
         let n = self.particles.n_local;
         let p = &self.particles;
-        assert!(self.pending_insert.is_empty() && self.pending_delete.is_empty(), "state() with pending changes");
+        assert!(
+            self.pending_insert.is_empty() && self.pending_delete.is_empty(),
+            "state() with pending changes"
+        );
         let pair_history = if self.ready {
             self.neighbor.history_rows(n)
         } else {
@@ -321,7 +336,10 @@ impl Simulation {
         let moved = self.initial_integrate();
         let t1 = self.timers.lap(Phase::Integrate, t0);
         let half_skin = 0.5 * self.config.skin;
-        let t2 = if moved > half_skin * half_skin || !self.pending_insert.is_empty() || !self.pending_delete.is_empty() {
+        let t2 = if moved > half_skin * half_skin
+            || !self.pending_insert.is_empty()
+            || !self.pending_delete.is_empty()
+        {
             self.rebuild();
             self.timers.lap(Phase::Neighbor, t1)
         } else {
@@ -350,7 +368,10 @@ impl Simulation {
                 cause: "non-finite position, velocity or force".into(),
             });
         }
-        if !(self.stats.max_overlap_fraction <= self.config.max_overlap_fraction) {
+        // written so that a NaN overlap counts as a blow-up
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let too_deep = !(self.stats.max_overlap_fraction <= self.config.max_overlap_fraction);
+        if too_deep {
             let (a, b) = self.stats.max_overlap_ids;
             let ids = if b == u64::MAX { vec![a] } else { vec![a, b] };
             return Some(BlowUp {
@@ -381,7 +402,17 @@ impl Simulation {
             .enumerate()
             .map(|(c, ((x, v), w))| {
                 let r = c * CHUNK..c * CHUNK + x.len();
-                initial_integrate_chunk(dt, &kick[r.clone()], &frozen[r.clone()], &f[r.clone()], &t[r.clone()], &xb[r], x, v, w)
+                initial_integrate_chunk(
+                    dt,
+                    &kick[r.clone()],
+                    &frozen[r.clone()],
+                    &f[r.clone()],
+                    &t[r.clone()],
+                    &xb[r],
+                    x,
+                    v,
+                    w,
+                )
             })
             .reduce(|| 0.0, f64::max)
     }
@@ -397,7 +428,16 @@ impl Simulation {
             .enumerate()
             .map(|(c, (v, w))| {
                 let r = c * CHUNK..c * CHUNK + v.len();
-                final_integrate_chunk(&kick[r.clone()], &frozen[r.clone()], &f[r.clone()], &t[r.clone()], &x[r.clone()], &id[r], v, w)
+                final_integrate_chunk(
+                    &kick[r.clone()],
+                    &frozen[r.clone()],
+                    &f[r.clone()],
+                    &t[r.clone()],
+                    &x[r.clone()],
+                    &id[r],
+                    v,
+                    w,
+                )
             })
             .reduce(|| None, min_id);
         if bad.is_some() {
@@ -456,12 +496,16 @@ impl Simulation {
             p.push(&q);
         }
         let cutoff = 2.0 * self.r_max + self.config.skin;
-        if self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0 {
+        #[allow(clippy::manual_is_multiple_of)] // u64::is_multiple_of is newer than rust-version
+        let sort_now =
+            self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0;
+        if sort_now {
             self.neighbor.spatial_order(p, cutoff, &mut self.order);
             p.permute(&self.order, &mut self.scratch);
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
-        self.neighbor.build(p, self.r_max, self.config.contacts.n_types);
+        self.neighbor
+            .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
         self.refresh_kick();
@@ -490,7 +534,8 @@ impl Simulation {
         let dom = &self.config.domain;
         let cutoff = 2.0 * self.r_max + self.config.skin;
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
-        self.neighbor.build(p, self.r_max, self.config.contacts.n_types);
+        self.neighbor
+            .build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
         p.update_ghosts();
@@ -522,7 +567,13 @@ impl Simulation {
             };
             let history = SharedMut::new(&mut nl.history);
             let lower = SharedMut::new(&mut nl.lower_force);
-            let state = KernelView { x: &p.x, v: &p.v, omega: &p.omega, shift: &p.shift, id: &p.id };
+            let state = KernelView {
+                x: &p.x,
+                v: &p.v,
+                omega: &p.omega,
+                shift: &p.shift,
+                id: &p.id,
+            };
             p.force[..n]
                 .par_chunks_mut(CHUNK)
                 .zip(p.torque[..n].par_chunks_mut(CHUNK))
@@ -531,14 +582,24 @@ impl Simulation {
                 .enumerate()
                 .for_each(|(c, (((fc, tc), st), touching))| {
                     let first = c * CHUNK;
-                    let (ps, pe) = (rows.pair_start[first] as usize, rows.pair_start[first + fc.len()] as usize);
+                    let (ps, pe) = (
+                        rows.pair_start[first] as usize,
+                        rows.pair_start[first + fc.len()] as usize,
+                    );
                     // SAFETY: the pairs of a chunk's rows belong to that chunk only, and every
                     // pair writes its own entry of `lower` (partner positions are distinct).
                     let hist = unsafe { history.range(ps, pe) };
-                    *st = unsafe { pair_rows_chunk(&state, table, &rows, first, hist, &lower, fc, tc, touching, update, dt) };
+                    *st = unsafe {
+                        pair_rows_chunk(
+                            &state, table, &rows, first, hist, &lower, fc, tc, touching, update, dt,
+                        )
+                    };
                 });
         }
-        let mut stats = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+        let mut stats = StepStats {
+            max_overlap_ids: (u64::MAX, u64::MAX),
+            ..Default::default()
+        };
         for s in &self.chunk_stats {
             stats.contacts += s.contacts;
             worse_overlap(&mut stats, s.max_overlap_fraction, s.max_overlap_ids);
@@ -551,14 +612,24 @@ impl Simulation {
             .par_chunks_mut(CHUNK)
             .zip(p.torque[..n].par_chunks_mut(CHUNK))
             .enumerate()
-            .for_each(|(c, (fc, tc))| gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc));
+            .for_each(|(c, (fc, tc))| {
+                gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc)
+            });
         let t2 = self.timers.lap(Phase::Pair, t1);
         // gravity, walls, freezing
         let walls = &self.config.domain.walls;
         let nw = walls.len();
         let g = self.config.gravity;
         let wall_history = SharedMut::new(&mut p.wall_history);
-        let view = WallView { radius, mass: &p.mass, frozen: &p.frozen, x: &p.x, v: &p.v, omega: &p.omega, id: &p.id };
+        let view = WallView {
+            radius,
+            mass: &p.mass,
+            frozen: &p.frozen,
+            x: &p.x,
+            v: &p.v,
+            omega: &p.omega,
+            id: &p.id,
+        };
         let (frac, ids, nonfinite) = p.force[..n]
             .par_chunks_mut(CHUNK)
             .zip(p.torque[..n].par_chunks_mut(CHUNK))
@@ -571,7 +642,11 @@ impl Simulation {
             .reduce(
                 || (0.0, (u64::MAX, u64::MAX), None),
                 |a, b| {
-                    let mut s = StepStats { max_overlap_fraction: a.0, max_overlap_ids: a.1, ..Default::default() };
+                    let mut s = StepStats {
+                        max_overlap_fraction: a.0,
+                        max_overlap_ids: a.1,
+                        ..Default::default()
+                    };
                     worse_overlap(&mut s, b.0, b.1);
                     (s.max_overlap_fraction, s.max_overlap_ids, min_id(a.2, b.2))
                 },
@@ -627,12 +702,13 @@ impl Simulation {
     }
 }
 
-
 /// Keeps the larger overlap (ties: the smaller ids; NaN counts as infinite).
 #[inline]
 fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
     let frac = if frac.is_nan() { f64::INFINITY } else { frac };
-    if frac > s.max_overlap_fraction || (frac == s.max_overlap_fraction && frac > 0.0 && ids < s.max_overlap_ids) {
+    if frac > s.max_overlap_fraction
+        || (frac == s.max_overlap_fraction && frac > 0.0 && ids < s.max_overlap_ids)
+    {
         s.max_overlap_fraction = frac;
         s.max_overlap_ids = ids;
     }
@@ -708,7 +784,8 @@ fn final_integrate_chunk(
         for a in 0..3 {
             w[k][a] += dtirotate * t[k][a];
         }
-        let s = x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
+        let s =
+            x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
         if !s.is_finite() {
             bad = min_id(bad, Some(id[k]));
         }
@@ -756,7 +833,10 @@ unsafe fn pair_rows_chunk(
     update: bool,
     dt: f64,
 ) -> StepStats {
-    let mut st = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+    let mut st = StepStats {
+        max_overlap_ids: (u64::MAX, u64::MAX),
+        ..Default::default()
+    };
     let mut worst_overlap = 0.0f64;
     let p0 = rows.pair_start[first] as usize;
     let p1 = rows.pair_start[first + fc.len()] as usize;
@@ -798,7 +878,9 @@ unsafe fn pair_rows_chunk(
         let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
         let (radi, radj) = (ps.radi, ps.radj);
         let radsum = radi + radj;
-        let g = ContactGeometry::pair(dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff);
+        let g = ContactGeometry::pair(
+            dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,
+        );
         let params = &table.params[ps.law as usize];
         let polyhertz = match params.model {
             // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
@@ -807,8 +889,15 @@ unsafe fn pair_rows_chunk(
         };
         let (f, t) = params.force(&g, polyhertz, &mut hist[q - p0], update, dt);
         fc[k] = [fc[k][0] + f[0], fc[k][1] + f[1], fc[k][2] + f[2]];
-        tc[k] = [tc[k][0] - radi * t[0], tc[k][1] - radi * t[1], tc[k][2] - radi * t[2]];
-        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce { force: f, torque: t };
+        tc[k] = [
+            tc[k][0] - radi * t[0],
+            tc[k][1] - radi * t[1],
+            tc[k][2] - radi * t[2],
+        ];
+        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce {
+            force: f,
+            torque: t,
+        };
         // overlap relative to the smaller diameter, tracked without a division per contact
         if g.overlap > worst_overlap * 2.0 * radi.min(radj) || g.overlap.is_nan() {
             let frac = g.overlap / (2.0 * radi.min(radj));
@@ -828,7 +917,11 @@ fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
     let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
     if ghost {
         let (si, sj) = (p.shift[i], p.shift[j]);
-        [dx[0] - (sj[0] - si[0]), dx[1] - (sj[1] - si[1]), dx[2] - (sj[2] - si[2])]
+        [
+            dx[0] - (sj[0] - si[0]),
+            dx[1] - (sj[1] - si[1]),
+            dx[2] - (sj[2] - si[2]),
+        ]
     } else {
         dx
     }
@@ -850,10 +943,17 @@ fn gather_chunk(
         let i = first + k;
         let (mut f, mut tq) = (fc[k], tc[k]);
         let ri = radius[i];
-        let (s, e) = ((full_start[i] - pair_start[i]) as usize, (full_start[i + 1] - pair_start[i + 1]) as usize);
+        let (s, e) = (
+            (full_start[i] - pair_start[i]) as usize,
+            (full_start[i + 1] - pair_start[i + 1]) as usize,
+        );
         for l in &lower[s..e] {
             f = [f[0] - l.force[0], f[1] - l.force[1], f[2] - l.force[2]];
-            tq = [tq[0] - ri * l.torque[0], tq[1] - ri * l.torque[1], tq[2] - ri * l.torque[2]];
+            tq = [
+                tq[0] - ri * l.torque[0],
+                tq[1] - ri * l.torque[1],
+                tq[2] - ri * l.torque[2],
+            ];
         }
         fc[k] = f;
         tc[k] = tq;
@@ -886,7 +986,10 @@ fn body_forces_chunk(
     dt: f64,
 ) -> (f64, (u64, u64), Option<u64>) {
     let nw = walls.len();
-    let mut worst = StepStats { max_overlap_ids: (u64::MAX, u64::MAX), ..Default::default() };
+    let mut worst = StepStats {
+        max_overlap_ids: (u64::MAX, u64::MAX),
+        ..Default::default()
+    };
     let mut bad = None;
     for k in 0..fc.len() {
         let i = first + k;
@@ -899,7 +1002,18 @@ fn body_forces_chunk(
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
         for (w, wall) in walls.iter().enumerate() {
-            let ov = wall.apply(p.x[i], p.v[i], p.omega[i], ri, m, &mut wh[k * nw + w], f, tq, update, dt);
+            let ov = wall.apply(
+                p.x[i],
+                p.v[i],
+                p.omega[i],
+                ri,
+                m,
+                &mut wh[k * nw + w],
+                f,
+                tq,
+                update,
+                dt,
+            );
             if ov > 0.0 {
                 worse_overlap(&mut worst, ov / (2.0 * ri), (p.id[i], u64::MAX));
             }

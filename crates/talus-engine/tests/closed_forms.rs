@@ -12,20 +12,46 @@
 //!   (`U = 2/5 kn sqrt(R_eff) delta^(5/2)` per contact) is conserved to 1e-6 relative over
 //!   10^5 steps.
 
-use talus_engine::{ContactModel, ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall, WallSide};
+use talus_engine::{
+    ContactModel, ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall,
+    WallSide,
+};
 
 fn sphere(id: u64, x: [f64; 3], v: [f64; 3]) -> ParticleInit {
-    ParticleInit { id, kind: 0, radius: 0.05, mass: ParticleInit::lammps_mass(0.05, 2.5), x, v, omega: [0.0; 3], frozen: false }
+    ParticleInit {
+        id,
+        kind: 0,
+        radius: 0.05,
+        mass: ParticleInit::lammps_mass(0.05, 2.5),
+        x,
+        v,
+        omega: [0.0; 3],
+        frozen: false,
+    }
 }
 
 fn open_box(walls: Vec<Wall>) -> Domain {
-    Domain { lo: [-1.0; 3], hi: [1.0; 3], periodic: [false; 3], walls, outflow: vec![] }
+    Domain {
+        lo: [-1.0; 3],
+        hi: [1.0; 3],
+        periodic: [false; 3],
+        walls,
+        outflow: vec![],
+    }
 }
 
 #[test]
 fn hooke_restitution_and_contact_time_match_the_damped_oscillator() {
     let (kn, gamma_n) = (2.0e5, 400.0);
-    let law = ContactParams::new(ContactModel::HookeHistory, kn, None, gamma_n, None, 0.5, true);
+    let law = ContactParams::new(
+        ContactModel::HookeHistory,
+        kn,
+        None,
+        gamma_n,
+        None,
+        0.5,
+        true,
+    );
     for v0 in [5.0, 20.0, 80.0] {
         let dt = 1e-7;
         let cfg = SimConfig::new(open_box(vec![]), ContactTable::uniform(1, law), dt, 0.01);
@@ -56,7 +82,10 @@ fn hooke_restitution_and_contact_time_match_the_damped_oscillator() {
         let tc_exact = std::f64::consts::PI / wd;
         let e_exact = (-gamma_n * tc_exact / 2.0).exp();
         eprintln!("v0 {v0}: t_c {tc:.6e} (exact {tc_exact:.6e}), e {e:.6} (exact {e_exact:.6})");
-        assert!((tc - tc_exact).abs() < 2.0 * dt, "contact time {tc} vs {tc_exact}");
+        assert!(
+            (tc - tc_exact).abs() < 2.0 * dt,
+            "contact time {tc} vs {tc_exact}"
+        );
         assert!((e - e_exact).abs() < 1e-4, "restitution {e} vs {e_exact}");
     }
 }
@@ -64,8 +93,18 @@ fn hooke_restitution_and_contact_time_match_the_damped_oscillator() {
 #[test]
 fn sliding_sphere_ends_rolling_at_five_sevenths() {
     let law = ContactParams::paper_cgs();
-    let floor = Wall { axis: 2, position: 0.0, side: WallSide::Above, params: law };
-    let mut cfg = SimConfig::new(open_box(vec![floor]), ContactTable::uniform(1, law), 1e-5, 0.01);
+    let floor = Wall {
+        axis: 2,
+        position: 0.0,
+        side: WallSide::Above,
+        params: law,
+    };
+    let mut cfg = SimConfig::new(
+        open_box(vec![floor]),
+        ContactTable::uniform(1, law),
+        1e-5,
+        0.01,
+    );
     cfg.domain.lo = [-100.0, -1.0, -1.0];
     cfg.domain.hi = [100.0, 1.0, 1.0];
     cfg.gravity = [0.0, 0.0, -981.0];
@@ -82,8 +121,14 @@ fn sliding_sphere_ends_rolling_at_five_sevenths() {
     let v = sim.particles.v[0][0];
     let rolling = sim.particles.omega[0][1] * 0.05;
     eprintln!("final speed {v:.6} = {:.6} v0; R w = {rolling:.6}", v / v0);
-    assert!((v / v0 - 5.0 / 7.0).abs() < 5e-4, "final speed {v} is not 5/7 of {v0}");
-    assert!((rolling - v).abs() / v < 2e-3, "not rolling: R w = {rolling}, v = {v}");
+    assert!(
+        (v / v0 - 5.0 / 7.0).abs() < 5e-4,
+        "final speed {v} is not 5/7 of {v0}"
+    );
+    assert!(
+        (rolling - v).abs() / v < 2e-3,
+        "not rolling: R w = {rolling}, v = {v}"
+    );
 }
 
 #[test]
@@ -91,20 +136,32 @@ fn energy_is_conserved_without_damping_or_friction() {
     let kn = 2.57e6;
     let law = ContactParams::new(ContactModel::HertzHistory, kn, None, 0.0, None, 0.0, true);
     let l = 1.0;
-    let domain = Domain { lo: [0.0; 3], hi: [l; 3], periodic: [true; 3], walls: vec![], outflow: vec![] };
+    let domain = Domain {
+        lo: [0.0; 3],
+        hi: [l; 3],
+        periodic: [true; 3],
+        walls: vec![],
+        outflow: vec![],
+    };
     let mut cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 5e-7, 0.01);
     cfg.sort_every = 7;
     // a gas of 216 spheres on a jittered lattice with pseudo-random velocities
     let mut parts = Vec::new();
     let mut seed = 12345u64;
     let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
     };
     for i in 0..6 {
         for j in 0..6 {
             for k in 0..6 {
-                let x = [(i as f64 + 0.5) / 6.0, (j as f64 + 0.5) / 6.0, (k as f64 + 0.5) / 6.0];
+                let x = [
+                    (i as f64 + 0.5) / 6.0,
+                    (j as f64 + 0.5) / 6.0,
+                    (k as f64 + 0.5) / 6.0,
+                ];
                 let v = [100.0 * rnd(), 100.0 * rnd(), 100.0 * rnd()];
                 parts.push(sphere((i * 36 + j * 6 + k + 1) as u64, x, v));
             }
@@ -116,7 +173,10 @@ fn energy_is_conserved_without_damping_or_friction() {
         let p = &sim.particles;
         let mut u = 0.0;
         for q in 0..sim.neighbor.n_pairs() {
-            let (i, j) = (sim.neighbor.owner[q] as usize, sim.neighbor.partner[q] as usize);
+            let (i, j) = (
+                sim.neighbor.owner[q] as usize,
+                sim.neighbor.partner[q] as usize,
+            );
             let d = talus_engine::neighbor::separation(p, i, j);
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let delta = p.radius[i] + p.radius[j] - r;

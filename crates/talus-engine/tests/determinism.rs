@@ -9,11 +9,21 @@ use talus_formats::lammps::LammpsData;
 
 fn settle(periodic: bool) -> Simulation {
     let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
-    simulation(&data, &[1], [periodic, periodic, false], vec![floor()], true)
+    simulation(
+        &data,
+        &[1],
+        [periodic, periodic, false],
+        vec![floor()],
+        true,
+    )
 }
 
 fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(f)
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .unwrap()
+        .install(f)
 }
 
 #[test]
@@ -58,7 +68,16 @@ fn inserting_and_deleting_elsewhere_disturbs_nobody() {
     plain.run(1200);
     let mut other = settle(false);
     other.run(400);
-    let far = ParticleInit { id: 100_000, kind: 1, radius: 0.05, mass: 1e-3, x: [0.5, 0.5, 1.9], v: [0.0; 3], omega: [0.0; 3], frozen: false };
+    let far = ParticleInit {
+        id: 100_000,
+        kind: 1,
+        radius: 0.05,
+        mass: 1e-3,
+        x: [0.5, 0.5, 1.9],
+        v: [0.0; 3],
+        omega: [0.0; 3],
+        frozen: false,
+    };
     other.insert(far);
     other.run(400);
     assert!(other.particles.slot_of(100_000).is_some());

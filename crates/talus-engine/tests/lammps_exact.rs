@@ -10,7 +10,15 @@ use talus_formats::lammps::LammpsData;
 const REL: f64 = 1e-10;
 const ABS: f64 = 1e-12;
 
-fn check(dir: &str, data: &str, frozen: &[u32], periodic: [bool; 3], wall: bool, gravity: bool, steps: u64) {
+fn check(
+    dir: &str,
+    data: &str,
+    frozen: &[u32],
+    periodic: [bool; 3],
+    wall: bool,
+    gravity: bool,
+    steps: u64,
+) {
     let data = LammpsData::read(&fixture(dir).join(data)).unwrap();
     let walls = if wall { vec![floor()] } else { vec![] };
     let mut sim = simulation(&data, frozen, periodic, walls, gravity);
@@ -39,20 +47,47 @@ fn check(dir: &str, data: &str, frozen: &[u32], periodic: [bool; 3], wall: bool,
         }
     }
     assert_eq!(compared, frames.len(), "every dumped step compared");
-    eprintln!("{dir}: {compared} frames, worst relative deviation x v omega f tq = {:?}", worst.rel);
+    eprintln!(
+        "{dir}: {compared} frames, worst relative deviation x v omega f tq = {:?}",
+        worst.rel
+    );
 }
 
 #[test]
 fn a_two_sphere_oblique_collision_matches_lammps() {
-    check("a_two_sphere_oblique", "data.two_spheres", &[], [false; 3], false, false, 3000);
+    check(
+        "a_two_sphere_oblique",
+        "data.two_spheres",
+        &[],
+        [false; 3],
+        false,
+        false,
+        3000,
+    );
 }
 
 #[test]
 fn b_sphere_on_frozen_sphere_matches_lammps() {
-    check("b_bounce_frozen_sphere", "data.bounce", &[1], [false; 3], false, true, 6000);
+    check(
+        "b_bounce_frozen_sphere",
+        "data.bounce",
+        &[1],
+        [false; 3],
+        false,
+        true,
+        6000,
+    );
 }
 
 #[test]
 fn d_wall_bounce_matches_lammps() {
-    check("d_wall_bounce", "data.wall", &[], [true, true, false], true, true, 4000);
+    check(
+        "d_wall_bounce",
+        "data.wall",
+        &[],
+        [true, true, false],
+        true,
+        true,
+        4000,
+    );
 }

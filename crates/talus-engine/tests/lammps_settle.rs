@@ -10,7 +10,11 @@ mod common;
 use common::*;
 use talus_formats::lammps::LammpsData;
 
-fn run_c() -> (Vec<(u64, Deviation)>, Vec<(u64, [f64; 2], [f64; 2])>, Vec<(u64, f64, f64)>) {
+fn run_c() -> (
+    Vec<(u64, Deviation)>,
+    Vec<(u64, [f64; 2], [f64; 2])>,
+    Vec<(u64, f64, f64)>,
+) {
     let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
     let mut sim = simulation(&data, &[1], [true, true, false], vec![floor()], true);
     let frames = frames("c_settle_rough_base", &["dump.snapshots.txt"]);
@@ -18,7 +22,11 @@ fn run_c() -> (Vec<(u64, Deviation)>, Vec<(u64, [f64; 2], [f64; 2])>, Vec<(u64, 
     // thermo lines: step atoms tke rke frz1 frz2 frz3 nfloor
     let thermo: Vec<Vec<f64>> = log
         .lines()
-        .map(|l| l.split_whitespace().map(|w| w.parse::<f64>()).collect::<Result<Vec<_>, _>>())
+        .map(|l| {
+            l.split_whitespace()
+                .map(|w| w.parse::<f64>())
+                .collect::<Result<Vec<_>, _>>()
+        })
         .filter_map(|r| r.ok())
         .filter(|r| r.len() == 8)
         .collect();
@@ -34,7 +42,12 @@ fn run_c() -> (Vec<(u64, Deviation)>, Vec<(u64, [f64; 2], [f64; 2])>, Vec<(u64, 
         if let Some(fr) = frames.get(&step) {
             devs.push((step, compare(&sim, fr, 1e-3)));
             let (z, ty) = (fr.column("z").unwrap(), fr.column("type").unwrap());
-            let lmp: Vec<f64> = fr.rows.iter().filter(|r| r[ty] == 2.0).map(|r| r[z]).collect();
+            let lmp: Vec<f64> = fr
+                .rows
+                .iter()
+                .filter(|r| r[ty] == 2.0)
+                .map(|r| r[z])
+                .collect();
             let ours = mean_mobile_height(&sim);
             heights.push((step, ours, lmp.iter().sum::<f64>() / lmp.len() as f64));
         }
@@ -44,8 +57,13 @@ fn run_c() -> (Vec<(u64, Deviation)>, Vec<(u64, [f64; 2], [f64; 2])>, Vec<(u64, 
             let (kt, kr) = sim.kinetic_energy();
             energies.push((step, [kt, kr], [t[2], t[3]]));
             let p = &sim.particles;
-            let on_floor = (0..p.len()).filter(|&s| !p.frozen[s] && p.x[s][2] < 0.05).count();
-            assert_eq!(on_floor as f64, t[7], "step {step}: spheres touching the floor");
+            let on_floor = (0..p.len())
+                .filter(|&s| !p.frozen[s] && p.x[s][2] < 0.05)
+                .count();
+            assert_eq!(
+                on_floor as f64, t[7],
+                "step {step}: spheres touching the floor"
+            );
         }
     }
     (devs, energies, heights)
@@ -53,7 +71,10 @@ fn run_c() -> (Vec<(u64, Deviation)>, Vec<(u64, [f64; 2], [f64; 2])>, Vec<(u64, 
 
 fn mean_mobile_height(sim: &talus_engine::Simulation) -> f64 {
     let p = &sim.particles;
-    let z: Vec<f64> = (0..p.len()).filter(|&s| !p.frozen[s]).map(|s| p.x[s][2]).collect();
+    let z: Vec<f64> = (0..p.len())
+        .filter(|&s| !p.frozen[s])
+        .map(|s| p.x[s][2])
+        .collect();
     z.iter().sum::<f64>() / z.len() as f64
 }
 
@@ -74,12 +95,20 @@ fn c_settling_bed_follows_lammps() {
         }
     };
     for (step, d) in &devs {
-        eprintln!("step {step:5}: max |diff| x {:.2e} v {:.2e} w {:.2e} f {:.2e} tq {:.2e}", d.abs[0], d.abs[1], d.abs[2], d.abs[3], d.abs[4]);
+        eprintln!(
+            "step {step:5}: max |diff| x {:.2e} v {:.2e} w {:.2e} f {:.2e} tq {:.2e}",
+            d.abs[0], d.abs[1], d.abs[2], d.abs[3], d.abs[4]
+        );
     }
     for (step, d) in &devs {
         let t = tol(*step);
         for q in 0..5 {
-            assert!(d.abs[q] <= t[q], "step {step}: quantity {q} deviates by {:e} > {:e}", d.abs[q], t[q]);
+            assert!(
+                d.abs[q] <= t[q],
+                "step {step}: quantity {q} deviates by {:e} > {:e}",
+                d.abs[q],
+                t[q]
+            );
         }
     }
     // bed statistics over the whole run: kinetic energies within 1e-6 relative (of the
@@ -90,12 +119,20 @@ fn c_settling_bed_follows_lammps() {
         for k in 0..2 {
             let d = (ours[k] - lmp[k]).abs() / e0;
             worst = worst.max(d);
-            assert!(d < 1e-6, "step {step}: kinetic energy {k} {} vs LAMMPS {}", ours[k], lmp[k]);
+            assert!(
+                d < 1e-6,
+                "step {step}: kinetic energy {k} {} vs LAMMPS {}",
+                ours[k],
+                lmp[k]
+            );
         }
     }
     eprintln!("worst kinetic-energy deviation / E0 over 2000 steps: {worst:.2e}");
     for (step, ours, lmp) in heights {
         eprintln!("step {step:5}: mean height {ours:.15} (LAMMPS {lmp:.15})");
-        assert!((ours - lmp).abs() < 1e-12, "step {step}: mean height {ours} vs {lmp}");
+        assert!(
+            (ours - lmp).abs() < 1e-12,
+            "step {step}: mean height {ours} vs {lmp}"
+        );
     }
 }

@@ -28,12 +28,19 @@ pub enum FormatError {
 impl FormatError {
     /// An I/O error on `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        FormatError::Io { path: path.to_path_buf(), source }
+        FormatError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 
     /// A parse error on `path` at `line`.
     pub fn parse(path: &Path, line: usize, message: impl Into<String>) -> Self {
-        FormatError::Parse { path: path.to_path_buf(), line, message: message.into() }
+        FormatError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message: message.into(),
+        }
     }
 }
 

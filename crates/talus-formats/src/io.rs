@@ -17,8 +17,14 @@ pub fn read_text(path: &Path) -> Result<String> {
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, then renamed
 /// over the target. A reader never sees a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let res = (|| {
         let mut f = File::create(&tmp)?;
@@ -40,10 +46,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 pub fn text_from_bytes(name: &Path, raw: &[u8]) -> Result<String> {
     let bytes = if raw.starts_with(&[0x1f, 0x8b]) {
         let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(raw).read_to_end(&mut out).map_err(|e| FormatError::io(name, e))?;
+        flate2::read::MultiGzDecoder::new(raw)
+            .read_to_end(&mut out)
+            .map_err(|e| FormatError::io(name, e))?;
         out
     } else {
         raw.to_vec()
     };
-    String::from_utf8(bytes).map_err(|e| FormatError::parse(name, 0, format!("not UTF-8 text: {e}")))
+    String::from_utf8(bytes)
+        .map_err(|e| FormatError::parse(name, 0, format!("not UTF-8 text: {e}")))
 }

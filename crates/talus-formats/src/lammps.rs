@@ -43,8 +43,9 @@ pub struct LammpsData {
 
 fn num<T: std::str::FromStr>(path: &Path, line: usize, what: &str, s: Option<&str>) -> Result<T> {
     let s = s.ok_or_else(|| FormatError::parse(path, line, format!("missing {what}")))?;
-    s.parse::<T>()
-        .map_err(|_| FormatError::parse(path, line, format!("{what}: cannot read '{s}' as a number")))
+    s.parse::<T>().map_err(|_| {
+        FormatError::parse(path, line, format!("{what}: cannot read '{s}' as a number"))
+    })
 }
 
 impl LammpsData {
@@ -59,7 +60,10 @@ impl LammpsData {
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
         let mut d = LammpsData::default();
         let mut lines = text.lines().enumerate().peekable();
-        d.title = lines.next().map(|(_, l)| l.trim().to_string()).unwrap_or_default();
+        d.title = lines
+            .next()
+            .map(|(_, l)| l.trim().to_string())
+            .unwrap_or_default();
         let mut n_atoms: Option<usize> = None;
         let mut section: Option<String> = None;
         let mut by_id: std::collections::HashMap<u64, usize> = Default::default();
@@ -114,7 +118,11 @@ impl LammpsData {
                         d.hi[2] = num(path, ln, "zhi", Some(words[1]))?;
                         boxes[2] = true;
                     } else if line.ends_with("xy xz yz") {
-                        return Err(FormatError::parse(path, ln, "triclinic boxes (xy xz yz) are not supported"));
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            "triclinic boxes (xy xz yz) are not supported",
+                        ));
                     }
                     // other header lines (bonds, extra/...) are ignored
                 }
@@ -156,13 +164,25 @@ impl LammpsData {
                         ));
                     }
                     if a.diameter <= 0.0 || !a.diameter.is_finite() {
-                        return Err(FormatError::parse(path, ln, format!("diameter must be > 0 (got {})", a.diameter)));
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!("diameter must be > 0 (got {})", a.diameter),
+                        ));
                     }
                     if a.density <= 0.0 || !a.density.is_finite() {
-                        return Err(FormatError::parse(path, ln, format!("density must be > 0 (got {})", a.density)));
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!("density must be > 0 (got {})", a.density),
+                        ));
                     }
                     if by_id.insert(a.id, d.atoms.len()).is_some() {
-                        return Err(FormatError::parse(path, ln, format!("atom id {} appears twice", a.id)));
+                        return Err(FormatError::parse(
+                            path,
+                            ln,
+                            format!("atom id {} appears twice", a.id),
+                        ));
                     }
                     d.atoms.push(a);
                 }
@@ -176,11 +196,16 @@ impl LammpsData {
                     }
                     let id: u64 = num(path, ln, "atom id", Some(words[0]))?;
                     let &k = by_id.get(&id).ok_or_else(|| {
-                        FormatError::parse(path, ln, format!("Velocities: atom id {id} is not in the Atoms section"))
+                        FormatError::parse(
+                            path,
+                            ln,
+                            format!("Velocities: atom id {id} is not in the Atoms section"),
+                        )
                     })?;
                     for c in 0..3 {
                         d.atoms[k].v[c] = num(path, ln, "velocity", Some(words[1 + c]))?;
-                        d.atoms[k].omega[c] = num(path, ln, "angular velocity", Some(words[4 + c]))?;
+                        d.atoms[k].omega[c] =
+                            num(path, ln, "angular velocity", Some(words[4 + c]))?;
                     }
                     velocities_seen += 1;
                 }
@@ -192,7 +217,10 @@ impl LammpsData {
                 return Err(FormatError::parse(
                     path,
                     0,
-                    format!("header says {n} atoms, the Atoms section has {}", d.atoms.len()),
+                    format!(
+                        "header says {n} atoms, the Atoms section has {}",
+                        d.atoms.len()
+                    ),
                 ));
             }
         }
@@ -200,12 +228,19 @@ impl LammpsData {
             return Err(FormatError::parse(
                 path,
                 0,
-                format!("Velocities has {velocities_seen} lines for {} atoms", d.atoms.len()),
+                format!(
+                    "Velocities has {velocities_seen} lines for {} atoms",
+                    d.atoms.len()
+                ),
             ));
         }
         for (a, name) in ["x", "y", "z"].iter().enumerate() {
             if !boxes[a] {
-                return Err(FormatError::parse(path, 0, format!("missing '{name}lo {name}hi' line")));
+                return Err(FormatError::parse(
+                    path,
+                    0,
+                    format!("missing '{name}lo {name}hi' line"),
+                ));
             }
         }
         Ok(d)
@@ -225,7 +260,16 @@ impl LammpsData {
             let _ = writeln!(
                 s,
                 "{} {} {:?} {:?} {:?} {:?} {:?} {} {} {}",
-                a.id, a.kind, a.diameter, a.density, a.x[0], a.x[1], a.x[2], a.image[0], a.image[1], a.image[2]
+                a.id,
+                a.kind,
+                a.diameter,
+                a.density,
+                a.x[0],
+                a.x[1],
+                a.x[2],
+                a.image[0],
+                a.image[1],
+                a.image[2]
             );
         }
         let _ = writeln!(s, "\nVelocities\n");
@@ -262,13 +306,29 @@ pub struct DumpAtom {
 }
 
 /// Column names of the frames Talus writes (OVITO reads them).
-pub const DUMP_COLUMNS: &str = "id type radius x y z vx vy vz omegax omegay omegaz fx fy fz tqx tqy tqz";
+pub const DUMP_COLUMNS: &str =
+    "id type radius x y z vx vy vz omegax omegay omegaz fx fy fz tqx tqy tqz";
 
 /// Appends one `dump custom` frame to `out`. `boundary` is LAMMPS' two-letter code per axis
 /// (`pp` periodic, `ff` fixed). Floats are written in shortest round-trip form.
-pub fn write_dump_frame(out: &mut String, step: u64, lo: [f64; 3], hi: [f64; 3], boundary: [&str; 3], atoms: &[DumpAtom]) {
-    let _ = writeln!(out, "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}", atoms.len());
-    let _ = writeln!(out, "ITEM: BOX BOUNDS {} {} {}", boundary[0], boundary[1], boundary[2]);
+pub fn write_dump_frame(
+    out: &mut String,
+    step: u64,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    boundary: [&str; 3],
+    atoms: &[DumpAtom],
+) {
+    let _ = writeln!(
+        out,
+        "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}",
+        atoms.len()
+    );
+    let _ = writeln!(
+        out,
+        "ITEM: BOX BOUNDS {} {} {}",
+        boundary[0], boundary[1], boundary[2]
+    );
     for a in 0..3 {
         let _ = writeln!(out, "{:?} {:?}", lo[a], hi[a]);
     }
@@ -314,26 +374,44 @@ pub fn read_dump(path: &Path) -> Result<Vec<DumpFrame>> {
             continue;
         }
         let step: u64 = num(path, k + 2, "timestep", lines.get(k + 1).map(|s| s.trim()))?;
-        let n: usize = num(path, k + 4, "number of atoms", lines.get(k + 3).map(|s| s.trim()))?;
+        let n: usize = num(
+            path,
+            k + 4,
+            "number of atoms",
+            lines.get(k + 3).map(|s| s.trim()),
+        )?;
         let header = lines
             .get(k + 8)
             .filter(|l| l.starts_with("ITEM: ATOMS"))
             .ok_or_else(|| FormatError::parse(path, k + 9, "expected 'ITEM: ATOMS ...'"))?;
-        let columns: Vec<String> = header["ITEM: ATOMS".len()..].split_whitespace().map(String::from).collect();
+        let columns: Vec<String> = header["ITEM: ATOMS".len()..]
+            .split_whitespace()
+            .map(String::from)
+            .collect();
         let mut rows = Vec::with_capacity(n);
         for r in 0..n {
             let ln = k + 9 + r;
-            let line = lines.get(ln).ok_or_else(|| FormatError::parse(path, ln + 1, "frame ends early"))?;
+            let line = lines
+                .get(ln)
+                .ok_or_else(|| FormatError::parse(path, ln + 1, "frame ends early"))?;
             let row: Vec<f64> = line
                 .split_whitespace()
                 .map(|w| num(path, ln + 1, "dump value", Some(w)))
                 .collect::<Result<_>>()?;
             if row.len() != columns.len() {
-                return Err(FormatError::parse(path, ln + 1, format!("expected {} values", columns.len())));
+                return Err(FormatError::parse(
+                    path,
+                    ln + 1,
+                    format!("expected {} values", columns.len()),
+                ));
             }
             rows.push(row);
         }
-        frames.push(DumpFrame { step, columns, rows });
+        frames.push(DumpFrame {
+            step,
+            columns,
+            rows,
+        });
         k += 9 + n;
     }
     Ok(frames)
@@ -359,10 +437,14 @@ mod tests {
     #[test]
     fn bad_field_names_file_and_line() {
         let bad = SAMPLE.replace("2 1 0.1 2.5 0.1 0.04 0.03", "2 1 0.1 2.5 0.1 zz 0.03");
-        let e = LammpsData::parse(Path::new("t.data"), &bad).unwrap_err().to_string();
+        let e = LammpsData::parse(Path::new("t.data"), &bad)
+            .unwrap_err()
+            .to_string();
         assert_eq!(e, "t.data:13: y: cannot read 'zz' as a number");
         let bad = SAMPLE.replace("2 atoms", "3 atoms");
-        let e = LammpsData::parse(Path::new("t.data"), &bad).unwrap_err().to_string();
+        let e = LammpsData::parse(Path::new("t.data"), &bad)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("header says 3 atoms"), "{e}");
     }
 
@@ -379,7 +461,14 @@ mod tests {
             tq: [0.0; 3],
         };
         let mut s = String::new();
-        write_dump_frame(&mut s, 10, [0.0; 3], [1.0; 3], ["pp", "pp", "ff"], std::slice::from_ref(&a));
+        write_dump_frame(
+            &mut s,
+            10,
+            [0.0; 3],
+            [1.0; 3],
+            ["pp", "pp", "ff"],
+            std::slice::from_ref(&a),
+        );
         let dir = std::env::temp_dir().join(format!("talus-dump-{}", std::process::id()));
         std::fs::write(&dir, &s).unwrap();
         let frames = read_dump(&dir).unwrap();

@@ -21,7 +21,11 @@ pub(super) fn force(p: &ContactParams, g: &ContactGeometry) -> (Vec3, Vec3) {
     let fs = g.meff * p.gamma_t * vrel;
     let ft = if vrel != 0.0 { fn_.min(fs) / vrel } else { 0.0 };
     let fsv = [-ft * vtr[0], -ft * vtr[1], -ft * vtr[2]];
-    let f = [dx[0] * ccel + fsv[0], dx[1] * ccel + fsv[1], dx[2] * ccel + fsv[2]];
+    let f = [
+        dx[0] * ccel + fsv[0],
+        dx[1] * ccel + fsv[1],
+        dx[2] * ccel + fsv[2],
+    ];
     let tor = [
         g.rinv * (dx[1] * fsv[2] - dx[2] * fsv[1]),
         g.rinv * (dx[2] * fsv[0] - dx[0] * fsv[2]),

@@ -94,13 +94,33 @@ impl ContactParams {
     ) -> Self {
         // LAMMPS pair_gran_hooke_history.cpp settings(): kt = kn * 2.0/7.0; gammat = 0.5 * gamman
         let kt = kt.unwrap_or(kn * 2.0 / 7.0);
-        let gamma_t = if tangential_damping { gamma_t.unwrap_or(0.5 * gamma_n) } else { 0.0 };
-        ContactParams { model, kn, kt, gamma_n, gamma_t, mu, limit_damping: false }
+        let gamma_t = if tangential_damping {
+            gamma_t.unwrap_or(0.5 * gamma_n)
+        } else {
+            0.0
+        };
+        ContactParams {
+            model,
+            kn,
+            kt,
+            gamma_n,
+            gamma_t,
+            mu,
+            limit_damping: false,
+        }
     }
 
     /// The paper's `gran/hertz/history 2570000 NULL 5000 NULL 0.5 1` (cgs).
     pub fn paper_cgs() -> Self {
-        Self::new(ContactModel::HertzHistory, 2.57e6, None, 5000.0, None, 0.5, true)
+        Self::new(
+            ContactModel::HertzHistory,
+            2.57e6,
+            None,
+            5000.0,
+            None,
+            0.5,
+            true,
+        )
     }
 
     /// Problems with the coefficients, as messages naming the key.
@@ -192,7 +212,11 @@ impl ContactGeometry {
         // relative translational velocity, its normal and tangential parts
         let vr = [vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]];
         let vnnr = dot(vr, dx);
-        let vn = [dx[0] * vnnr * rsqinv, dx[1] * vnnr * rsqinv, dx[2] * vnnr * rsqinv];
+        let vn = [
+            dx[0] * vnnr * rsqinv,
+            dx[1] * vnnr * rsqinv,
+            dx[2] * vnnr * rsqinv,
+        ];
         let vt = [vr[0] - vn[0], vr[1] - vn[1], vr[2] - vn[2]];
         // relative rotational velocity w_r = (R_i w_i + R_j w_j) / r
         let wr = [
@@ -201,7 +225,16 @@ impl ContactGeometry {
             (radi * wi[2] + radj * wj[2]) * rinv,
         ];
         let vtr = tangential_contact_velocity(vt, dx, wr);
-        ContactGeometry { dx, r, rinv, rsqinv, overlap: radsum - r, vnnr, vtr, meff }
+        ContactGeometry {
+            dx,
+            r,
+            rinv,
+            rsqinv,
+            overlap: radsum - r,
+            vnnr,
+            vtr,
+            meff,
+        }
     }
 
     /// Geometry of a sphere touching a flat, fixed wall (`rsq <= R^2` already checked),
@@ -213,11 +246,28 @@ impl ContactGeometry {
         let rinv = 1.0 / r;
         let rsqinv = 1.0 / rsq;
         let vnnr = dot(v, dx);
-        let vn = [dx[0] * vnnr * rsqinv, dx[1] * vnnr * rsqinv, dx[2] * vnnr * rsqinv];
+        let vn = [
+            dx[0] * vnnr * rsqinv,
+            dx[1] * vnnr * rsqinv,
+            dx[2] * vnnr * rsqinv,
+        ];
         let vt = [v[0] - vn[0], v[1] - vn[1], v[2] - vn[2]];
-        let wr = [radius * w[0] * rinv, radius * w[1] * rinv, radius * w[2] * rinv];
+        let wr = [
+            radius * w[0] * rinv,
+            radius * w[1] * rinv,
+            radius * w[2] * rinv,
+        ];
         let vtr = tangential_contact_velocity(vt, dx, wr);
-        ContactGeometry { dx, r, rinv, rsqinv, overlap: radius - r, vnnr, vtr, meff: mass }
+        ContactGeometry {
+            dx,
+            r,
+            rinv,
+            rsqinv,
+            overlap: radius - r,
+            vnnr,
+            vtr,
+            meff: mass,
+        }
     }
 }
 
@@ -311,7 +361,11 @@ pub(crate) fn history_contact(
             fs = [0.0; 3];
         }
     }
-    let f = [dx[0] * ccel + fs[0], dx[1] * ccel + fs[1], dx[2] * ccel + fs[2]];
+    let f = [
+        dx[0] * ccel + fs[0],
+        dx[1] * ccel + fs[1],
+        dx[2] * ccel + fs[2],
+    ];
     let tor = [
         g.rinv * (dx[1] * fs[2] - dx[2] * fs[1]),
         g.rinv * (dx[2] * fs[0] - dx[0] * fs[2]),

@@ -4,12 +4,16 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use talus_engine::{ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall, WallSide};
+use talus_engine::{
+    ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall, WallSide,
+};
 use talus_formats::lammps::{read_dump, DumpFrame, LammpsData};
 
 /// `tests/data/lammps/<name>` of the workspace.
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/lammps").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/lammps")
+        .join(name)
 }
 
 /// Particles of a data file; types in `frozen_types` (1-based) are frozen.
@@ -34,12 +38,29 @@ pub fn particles(data: &LammpsData, frozen_types: &[u32]) -> Vec<ParticleInit> {
 
 /// A floor wall `zplane 0.0 NULL` with the paper's law.
 pub fn floor() -> Wall {
-    Wall { axis: 2, position: 0.0, side: WallSide::Above, params: ContactParams::paper_cgs() }
+    Wall {
+        axis: 2,
+        position: 0.0,
+        side: WallSide::Above,
+        params: ContactParams::paper_cgs(),
+    }
 }
 
 /// A simulation of a fixture with the paper's `gran/hertz/history` law, dt = 1e-5, skin 0.01.
-pub fn simulation(data: &LammpsData, frozen: &[u32], periodic: [bool; 3], walls: Vec<Wall>, gravity: bool) -> Simulation {
-    let domain = Domain { lo: data.lo, hi: data.hi, periodic, walls, outflow: vec![] };
+pub fn simulation(
+    data: &LammpsData,
+    frozen: &[u32],
+    periodic: [bool; 3],
+    walls: Vec<Wall>,
+    gravity: bool,
+) -> Simulation {
+    let domain = Domain {
+        lo: data.lo,
+        hi: data.hi,
+        periodic,
+        walls,
+        outflow: vec![],
+    };
     let table = ContactTable::uniform(data.n_types.max(1), ContactParams::paper_cgs());
     let mut cfg = SimConfig::new(domain, table, 1e-5, 0.01);
     if gravity {
@@ -79,7 +100,10 @@ pub fn compare(sim: &Simulation, frame: &DumpFrame, abs_floor: f64) -> Deviation
         ["fx", "fy", "fz"],
         ["tqx", "tqy", "tqz"],
     ];
-    let cols: Vec<[usize; 3]> = names.iter().map(|n| n.map(|c| frame.column(c).expect(c))).collect();
+    let cols: Vec<[usize; 3]> = names
+        .iter()
+        .map(|n| n.map(|c| frame.column(c).expect(c)))
+        .collect();
     let id_col = frame.column("id").unwrap();
     let mut d = Deviation::default();
     for row in &frame.rows {
