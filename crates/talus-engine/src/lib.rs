@@ -14,6 +14,7 @@
 pub mod contact;
 pub mod domain;
 pub mod neighbor;
+mod pair_kernel;
 pub mod particles;
 mod shared;
 pub mod simulation;

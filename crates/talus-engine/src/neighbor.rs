@@ -34,7 +34,10 @@ use rayon::prelude::*;
 pub const CHUNK: usize = 512;
 
 /// What the pair kernel needs of a pair that does not change between builds.
+/// `#[repr(C)]`: the AVX2 kernel gathers its fields as `f64` number 0, 1, 2 of a
+/// 32-byte record.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct PairStatic {
     /// Effective mass with LAMMPS' frozen-partner rule.
     pub meff: f64,
@@ -56,6 +59,8 @@ pub struct PairForce {
     /// Torque vector `t`: the owner gets `-R_owner t`, the partner `-R_partner t`.
     pub torque: Vec3,
 }
+
+const _: () = assert!(std::mem::size_of::<PairStatic>() == 32);
 
 #[derive(Default, Debug)]
 struct ChunkRows {
@@ -98,11 +103,19 @@ pub struct NeighborList {
     pub history: Vec<Vec3>,
     /// Per-pair constants of the kernel.
     pub statics: Vec<PairStatic>,
+    /// Per pair: `(R_i + R_j)^2`, the contact test's bound (same bits as squaring the
+    /// sum in the kernel), kept apart from `statics` so that the test streams 8 bytes.
+    pub(crate) cut_sq: Vec<f64>,
+    /// Per pair: `PairStatic::ghost`, one byte each for the vector contact test.
+    pub(crate) ghost: Vec<bool>,
     /// Per pair: index in `lower_force` of the owner among the partner's lower partners.
     pub partner_pos: Vec<u32>,
     /// Force and torque vector of each pair in the last evaluation, stored in the order of
     /// the partners' rows (see [`NeighborList::lower_range`]).
     pub lower_force: Vec<PairForce>,
+    /// Per pair: `false` when the pair was apart at the last force evaluation since this
+    /// build, so that its history and force entry are known to be zero.
+    pub(crate) pair_live: Vec<bool>,
     old_pair_start: Vec<u32>,
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
@@ -347,8 +360,13 @@ impl NeighborList {
         self.partner_id.resize(total_pairs, 0);
         self.history.resize(total_pairs, ZERO);
         self.statics.resize(total_pairs, PairStatic::default());
+        self.cut_sq.resize(total_pairs, 0.0);
+        self.ghost.resize(total_pairs, false);
         self.partner_pos.resize(total_pairs, 0);
         self.lower_force.resize(total_pairs, PairForce::default());
+        // histories carried and force entries of the old layout: anything may be nonzero
+        self.pair_live.clear();
+        self.pair_live.resize(total_pairs, true);
         lap(2, &mut times);
         // 3. rows into place, pairs with their carried histories
         {
@@ -360,6 +378,8 @@ impl NeighborList {
                 partner_id: SharedMut::new(&mut self.partner_id),
                 history: SharedMut::new(&mut self.history),
                 statics: SharedMut::new(&mut self.statics),
+                cut_sq: SharedMut::new(&mut self.cut_sq),
+                ghost: SharedMut::new(&mut self.ghost),
             };
             let old = OldRows {
                 start: &self.old_pair_start,
@@ -456,6 +476,8 @@ struct RowsOut<'a> {
     partner_id: SharedMut<'a, u64>,
     history: SharedMut<'a, Vec3>,
     statics: SharedMut<'a, PairStatic>,
+    cut_sq: SharedMut<'a, f64>,
+    ghost: SharedMut<'a, bool>,
 }
 
 struct OldRows<'a> {
@@ -565,7 +587,11 @@ unsafe fn place_rows_chunk(
         out.partner_id.range(ps, pe),
         out.history.range(ps, pe),
     );
-    let statics = out.statics.range(ps, pe);
+    let (statics, cut_sq, ghost) = (
+        out.statics.range(ps, pe),
+        out.cut_sq.range(ps, pe),
+        out.ghost.range(ps, pe),
+    );
     for (k, &(id, slot)) in buf.entries.iter().enumerate() {
         fid[k] = id;
         fslot[k] = slot;
@@ -596,6 +622,8 @@ unsafe fn place_rows_chunk(
                 ZERO
             };
             let j = fslot[k] as usize;
+            let (radi, radj) = (p.radius[i], p.radius[j]);
+            let is_ghost = i >= p.n_local || j >= p.n_local;
             statics[q] = PairStatic {
                 meff: crate::contact::effective_mass(
                     p.mass[i],
@@ -603,11 +631,14 @@ unsafe fn place_rows_chunk(
                     p.frozen[i],
                     p.frozen[j],
                 ),
-                radi: p.radius[i],
-                radj: p.radius[j],
+                radi,
+                radj,
                 law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
-                ghost: i >= p.n_local || j >= p.n_local,
+                ghost: is_ghost,
             };
+            let radsum = radi + radj;
+            cut_sq[q] = radsum * radsum;
+            ghost[q] = is_ghost;
         }
     }
 }

@@ -45,4 +45,16 @@ impl<'a, T> SharedMut<'a, T> {
         assert!(k < self.len, "SharedMut index out of bounds");
         &mut *self.ptr.add(k)
     }
+
+    /// Pointer to element 0, for writes whose indices the caller has checked.
+    #[inline(always)]
+    pub fn as_mut_ptr(&self) -> *mut T {
+        self.ptr
+    }
+
+    /// Number of elements.
+    #[inline(always)]
+    pub fn len(&self) -> usize {
+        self.len
+    }
 }

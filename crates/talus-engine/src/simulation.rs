@@ -16,9 +16,10 @@
 //!
 //! Velocity-dependent forces therefore see half-step velocities, as in LAMMPS.
 
-use crate::contact::{ContactGeometry, ContactModel, ContactParams};
+use crate::contact::ContactParams;
 use crate::domain::Domain;
-use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, PairStatic, CHUNK};
+use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
+use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, Touching};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::timers::{Phase, Timers};
@@ -188,7 +189,7 @@ pub struct Simulation {
     order: Vec<u32>,
     scratch: PermuteScratch,
     chunk_stats: Vec<StepStats>,
-    chunk_touching: Vec<Vec<u32>>,
+    chunk_touching: Vec<Touching>,
     kick: Vec<Kick>,
 }
 
@@ -551,7 +552,7 @@ impl Simulation {
         let nchunks = n.div_ceil(CHUNK);
         self.chunk_stats.resize(nchunks, StepStats::default());
         if self.chunk_touching.len() < nchunks {
-            self.chunk_touching.resize_with(nchunks, Vec::new);
+            self.chunk_touching.resize_with(nchunks, Touching::default);
         }
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
@@ -564,8 +565,12 @@ impl Simulation {
                 partner_id: &nl.partner_id,
                 statics: &nl.statics,
                 partner_pos: &nl.partner_pos,
+                owner: &nl.owner,
+                cut_sq: &nl.cut_sq,
+                ghost: &nl.ghost,
             };
             let history = SharedMut::new(&mut nl.history);
+            let live = SharedMut::new(&mut nl.pair_live);
             let lower = SharedMut::new(&mut nl.lower_force);
             let state = KernelView {
                 x: &p.x,
@@ -588,10 +593,11 @@ impl Simulation {
                     );
                     // SAFETY: the pairs of a chunk's rows belong to that chunk only, and every
                     // pair writes its own entry of `lower` (partner positions are distinct).
-                    let hist = unsafe { history.range(ps, pe) };
+                    let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
                     *st = unsafe {
                         pair_rows_chunk(
-                            &state, table, &rows, first, hist, &lower, fc, tc, touching, update, dt,
+                            &state, table, &rows, first, hist, live, &lower, fc, tc, touching,
+                            update, dt,
                         )
                     };
                 });
@@ -704,7 +710,7 @@ impl Simulation {
 
 /// Keeps the larger overlap (ties: the smaller ids; NaN counts as infinite).
 #[inline]
-fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
+pub(crate) fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
     let frac = if frac.is_nan() { f64::INFINITY } else { frac };
     if frac > s.max_overlap_fraction
         || (frac == s.max_overlap_fraction && frac > 0.0 && ids < s.max_overlap_ids)
@@ -791,140 +797,6 @@ fn final_integrate_chunk(
         }
     }
     bad
-}
-
-/// The pair lists the kernel reads.
-struct Rows<'a> {
-    pair_start: &'a [u32],
-    partner: &'a [u32],
-    partner_id: &'a [u64],
-    statics: &'a [PairStatic],
-    partner_pos: &'a [u32],
-}
-
-/// The particle state the kernel reads.
-struct KernelView<'a> {
-    x: &'a [Vec3],
-    v: &'a [Vec3],
-    omega: &'a [Vec3],
-    shift: &'a [Vec3],
-    id: &'a [u64],
-}
-
-/// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
-/// owner, the force and torque of its higher-id partners summed in id order into `fc`,
-/// `tc`, and every pair's `(F, t)` written to `lower` for its partner. Returns the chunk's
-/// contact count and largest overlap.
-///
-/// # Safety
-/// `lower` entries of this chunk's pairs must not be written by any concurrent call.
-#[inline(never)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn pair_rows_chunk(
-    p: &KernelView,
-    table: &ContactTable,
-    rows: &Rows,
-    first: usize,
-    hist: &mut [Vec3],
-    lower: &SharedMut<PairForce>,
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
-    touching: &mut Vec<u32>,
-    update: bool,
-    dt: f64,
-) -> StepStats {
-    let mut st = StepStats {
-        max_overlap_ids: (u64::MAX, u64::MAX),
-        ..Default::default()
-    };
-    let mut worst_overlap = 0.0f64;
-    let p0 = rows.pair_start[first] as usize;
-    let p1 = rows.pair_start[first + fc.len()] as usize;
-    // Pass 1, branch-free: which pairs touch. Pairs apart get zero history and force
-    // (LAMMPS resets the shear history of a pair that stops touching).
-    touching.clear();
-    touching.resize(p1 - p0 + 1, 0);
-    let mut n_touch = 0usize;
-    for k in 0..fc.len() {
-        let i = first + k;
-        fc[k] = ZERO;
-        tc[k] = ZERO;
-        for q in rows.pair_start[i] as usize..rows.pair_start[i + 1] as usize {
-            let ps = &rows.statics[q];
-            let dx = pair_separation(p, i, rows.partner[q] as usize, ps.ghost);
-            let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-            let radsum = ps.radi + ps.radj;
-            touching[n_touch] = q as u32;
-            let hit = rsq < radsum * radsum;
-            n_touch += hit as usize;
-            if !hit {
-                hist[q - p0] = ZERO;
-                *lower.get_mut(rows.partner_pos[q] as usize) = PairForce::default();
-            }
-        }
-    }
-    // Pass 2: the contact law for the touching pairs, in row order.
-    let mut k = 0usize;
-    for &q in &touching[..n_touch] {
-        let q = q as usize;
-        while rows.pair_start[first + k + 1] as usize <= q {
-            k += 1;
-        }
-        let i = first + k;
-        let j = rows.partner[q] as usize;
-        let ps = &rows.statics[q];
-        // the owner has the lower id: this is the canonical separation
-        let dx = pair_separation(p, i, j, ps.ghost);
-        let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let (radi, radj) = (ps.radi, ps.radj);
-        let radsum = radi + radj;
-        let g = ContactGeometry::pair(
-            dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,
-        );
-        let params = &table.params[ps.law as usize];
-        let polyhertz = match params.model {
-            // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
-            ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
-            _ => 1.0,
-        };
-        let (f, t) = params.force(&g, polyhertz, &mut hist[q - p0], update, dt);
-        fc[k] = [fc[k][0] + f[0], fc[k][1] + f[1], fc[k][2] + f[2]];
-        tc[k] = [
-            tc[k][0] - radi * t[0],
-            tc[k][1] - radi * t[1],
-            tc[k][2] - radi * t[2],
-        ];
-        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce {
-            force: f,
-            torque: t,
-        };
-        // overlap relative to the smaller diameter, tracked without a division per contact
-        if g.overlap > worst_overlap * 2.0 * radi.min(radj) || g.overlap.is_nan() {
-            let frac = g.overlap / (2.0 * radi.min(radj));
-            worst_overlap = worst_overlap.max(frac);
-            worse_overlap(&mut st, frac, (p.id[i], rows.partner_id[q]));
-        }
-    }
-    st.contacts = n_touch;
-    st
-}
-
-/// The canonical separation of a pair whose owner `i` has the lower id:
-/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals.
-#[inline(always)]
-fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
-    let (xi, xj) = (p.x[i], p.x[j]);
-    let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
-    if ghost {
-        let (si, sj) = (p.shift[i], p.shift[j]);
-        [
-            dx[0] - (sj[0] - si[0]),
-            dx[1] - (sj[1] - si[1]),
-            dx[2] - (sj[2] - si[2]),
-        ]
-    } else {
-        dx
-    }
 }
 
 /// Adds to each particle of a chunk what its lower-id partners wrote for it (`-F`,

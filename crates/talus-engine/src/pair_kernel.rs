@@ -1,0 +1,846 @@
+//! The pair kernel: contact forces of the half list, one chunk of owners at a time.
+//!
+//! # Passes
+//! 1. **Contact test** ([`find_touching`]), branch-free, over every pair of the chunk's
+//!    rows (four at a time with AVX2, [`find_touching_avx2`]): the separation and
+//!    `|d|^2` of each pair are written at the end of the chunk's [`Touching`] list,
+//!    whose length grows by one when the pair touches, so that pass 2 neither searches
+//!    nor recomputes them. A pair
+//!    that is apart has zero history and a zero force entry (LAMMPS resets the shear
+//!    history of a pair that stops touching); those zeroes are only written when the
+//!    pair may hold something else (it touched at the last evaluation, or the lists were
+//!    rebuilt since), which makes the common "still apart" case a store-free, well
+//!    predicted path.
+//! 2. **Contact law** for the touching pairs, in row order. With AVX2, four pairs at a
+//!    time ([`contact_group_avx2`]); otherwise, for the last pairs of a chunk, and for
+//!    groups that mix in a law without history, one at a time ([`contact_scalar`]).
+//!    Both compute every quantity with the same IEEE operations in the same order (the
+//!    lanes of a vector operation round exactly like scalar operations, and Rust never
+//!    fuses a multiply and an add), so they give the same bits.
+//!
+//! Each owner's force and torque are summed over its row in id order, and every pair's
+//! `(F, t)` is written to `lower` for its partner, as before.
+
+use crate::contact::{ContactGeometry, ContactModel};
+use crate::neighbor::{PairForce, PairStatic};
+use crate::shared::SharedMut;
+use crate::simulation::{worse_overlap, ContactTable, StepStats};
+use crate::vec3::{Vec3, ZERO};
+
+/// The pair lists the kernel reads.
+pub(crate) struct Rows<'a> {
+    pub pair_start: &'a [u32],
+    pub partner: &'a [u32],
+    pub partner_id: &'a [u64],
+    pub statics: &'a [PairStatic],
+    pub partner_pos: &'a [u32],
+    pub owner: &'a [u32],
+    pub cut_sq: &'a [f64],
+    pub ghost: &'a [bool],
+}
+
+/// The particle state the kernel reads.
+pub(crate) struct KernelView<'a> {
+    pub x: &'a [Vec3],
+    pub v: &'a [Vec3],
+    pub omega: &'a [Vec3],
+    pub shift: &'a [Vec3],
+    pub id: &'a [u64],
+}
+
+/// The touching pairs of one chunk found by pass 1, in row order (structure of arrays,
+/// so that pass 2 loads four pairs' separations with one vector load each). Reused from
+/// step to step; it only grows.
+#[derive(Default, Debug)]
+pub(crate) struct Touching {
+    /// Pair index.
+    q: Vec<u32>,
+    /// Owner, relative to the chunk's first particle.
+    k: Vec<u32>,
+    /// Canonical separation, components.
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    dz: Vec<f64>,
+    /// `|d|^2`.
+    rsq: Vec<f64>,
+}
+
+impl Touching {
+    /// Makes room for `n` entries (without clearing: every entry read is written first).
+    fn reserve_len(&mut self, n: usize) {
+        if self.q.len() < n {
+            self.q.resize(n, 0);
+            self.k.resize(n, 0);
+            self.dx.resize(n, 0.0);
+            self.dy.resize(n, 0.0);
+            self.dz.resize(n, 0.0);
+            self.rsq.resize(n, 0.0);
+        }
+    }
+}
+
+/// Whether the AVX2 kernel is used: the CPU has it, and `TALUS_SCALAR` is not set in the
+/// environment (a switch to check that both kernels give the same bits).
+pub(crate) fn use_avx2() -> bool {
+    static USE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *USE.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::is_x86_feature_detected!("avx2") && std::env::var_os("TALUS_SCALAR").is_none()
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    })
+}
+
+/// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
+/// owner, the force and torque of its higher-id partners summed in id order into `fc`,
+/// `tc`, and every pair's `(F, t)` written to `lower` for its partner. `hist` and `live`
+/// are the chunk's pairs' histories and "may be nonzero" flags. Returns the chunk's
+/// contact count and largest overlap.
+///
+/// # Safety
+/// `lower` entries of this chunk's pairs must not be written by any concurrent call.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn pair_rows_chunk(
+    p: &KernelView,
+    table: &ContactTable,
+    rows: &Rows,
+    first: usize,
+    hist: &mut [Vec3],
+    live: &mut [bool],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    t: &mut Touching,
+    update: bool,
+    dt: f64,
+) -> StepStats {
+    let mut st = StepStats {
+        max_overlap_ids: (u64::MAX, u64::MAX),
+        ..Default::default()
+    };
+    // (the gathers index with 32-bit offsets: 3 per slot, 4 per pair static)
+    let avx2 = use_avx2()
+        && p.x.len() < (i32::MAX / 3) as usize
+        && rows.statics.len() < (i32::MAX / 4) as usize;
+    let n_touch = find_touching(p, rows, first, hist, live, lower, fc, tc, t, avx2);
+    let mut worst = 0.0f64;
+    #[allow(unused_mut)]
+    let mut m = 0usize;
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        m = contacts_avx2(
+            p, table, rows, first, t, n_touch, hist, lower, fc, tc, &mut st, &mut worst, update, dt,
+        );
+    }
+    for l in m..n_touch {
+        contact_scalar(
+            p, table, rows, first, t, l, hist, lower, fc, tc, &mut st, &mut worst, update, dt,
+        );
+    }
+    st.contacts = n_touch;
+    st
+}
+
+/// Pass 1: zeroes the chunk's sums, finds the touching pairs (into `t`, returning their
+/// number) and zeroes history and force of pairs apart that may hold something else.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn find_touching(
+    p: &KernelView,
+    rows: &Rows,
+    first: usize,
+    hist: &mut [Vec3],
+    live: &mut [bool],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    t: &mut Touching,
+    avx2: bool,
+) -> usize {
+    let p0 = rows.pair_start[first] as usize;
+    let p1 = rows.pair_start[first + fc.len()] as usize;
+    fc.fill(ZERO);
+    tc.fill(ZERO);
+    // four spare entries: pairs are written at the end of the list whether they touch
+    // or not, four at a time by the vector version
+    t.reserve_len(p1 - p0 + 4);
+    let mut q = p0;
+    let mut n = 0usize;
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        (q, n) = find_touching_avx2(p, rows, first, p0, p1, hist, live, lower, t);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx2;
+    while q < p1 {
+        n += test_pair(p, rows, first, p0, q, n, hist, live, lower, t) as usize;
+        q += 1;
+    }
+    n
+}
+
+/// The contact test of pair `q`: writes it at entry `n` of `t` and returns whether it
+/// touches (entry `n` is then kept); zeroes the history and force of a pair apart that
+/// may hold something else.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn test_pair(
+    p: &KernelView,
+    rows: &Rows,
+    first: usize,
+    p0: usize,
+    q: usize,
+    n: usize,
+    hist: &mut [Vec3],
+    live: &mut [bool],
+    lower: &SharedMut<PairForce>,
+    t: &mut Touching,
+) -> bool {
+    let i = rows.owner[q] as usize;
+    let dx = pair_separation(p, i, rows.partner[q] as usize, rows.ghost[q]);
+    let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+    t.q[n] = q as u32;
+    t.k[n] = (i - first) as u32;
+    t.dx[n] = dx[0];
+    t.dy[n] = dx[1];
+    t.dz[n] = dx[2];
+    t.rsq[n] = rsq;
+    // `cut_sq` is `radsum * radsum`, computed at the build
+    let hit = rsq < rows.cut_sq[q];
+    let h = q - p0;
+    if !hit && live[h] {
+        hist[h] = ZERO;
+        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce::default();
+    }
+    live[h] = hit;
+    hit
+}
+
+/// For a 4-bit mask of lanes: the `_mm256_permutevar8x32` indices that move the 64-bit
+/// lanes set in the mask to the front, in order; the same for 32-bit lanes; and the mask
+/// as four bytes 0 or 1 (`bool`s).
+const COMPRESS: ([[i32; 8]; 16], [[i32; 8]; 16], [u32; 16]) = {
+    let mut wide = [[0i32; 8]; 16];
+    let mut narrow = [[0i32; 8]; 16];
+    let mut bytes = [0u32; 16];
+    let mut bits = 0;
+    while bits < 16 {
+        let mut o = 0;
+        let mut l: i32 = 0;
+        while l < 4 {
+            if bits & (1 << l) != 0 {
+                wide[bits][2 * o] = 2 * l;
+                wide[bits][2 * o + 1] = 2 * l + 1;
+                narrow[bits][o] = l;
+                bytes[bits] |= 1 << (8 * l);
+                o += 1;
+            }
+            l += 1;
+        }
+        bits += 1;
+    }
+    (wide, narrow, bytes)
+};
+
+/// Pass 1 over the chunk's pairs `p0..p1`, four at a time: gathers of the positions,
+/// `|d|^2` and the test in vector lanes (the same operations as [`test_pair`], so the
+/// same bits: the shift term is applied to all four lanes when one is a ghost pair,
+/// which leaves the lanes of two locals exact, their shifts being +0), then the
+/// touching lanes compress-stored to the end of `t` with a permutation from a table.
+/// Returns the first pair not done (fewer than four remain) and the list length.
+///
+/// # Safety
+/// As [`pair_rows_chunk`]; the CPU must have AVX2 and `t` room for `p1 - p0 + 4`
+/// entries.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn find_touching_avx2(
+    p: &KernelView,
+    rows: &Rows,
+    first: usize,
+    p0: usize,
+    p1: usize,
+    hist: &mut [Vec3],
+    live: &mut [bool],
+    lower: &SharedMut<PairForce>,
+    t: &mut Touching,
+) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    debug_assert!(t.q.len() >= p1 - p0 + 4 && live.len() == p1 - p0 && hist.len() == p1 - p0);
+    let (wide, narrow, bytes) = (&COMPRESS.0, &COMPRESS.1, &COMPRESS.2);
+    let (xb, sb) = (p.x.as_ptr() as *const f64, p.shift.as_ptr() as *const f64);
+    let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
+    let lanes = _mm_setr_epi32(0, 1, 2, 3);
+    let first_v = _mm_set1_epi32(first as i32);
+    let mut n = 0usize;
+    let mut q = p0;
+    while q + 4 <= p1 {
+        let iv = _mm_loadu_si128(rows.owner[q..q + 4].as_ptr() as *const __m128i);
+        let jv = _mm_loadu_si128(rows.partner[q..q + 4].as_ptr() as *const __m128i);
+        let (i3, j3) = (three(iv), three(jv));
+        let mut d: [__m256d; 3] = std::array::from_fn(|a| {
+            _mm256_sub_pd(
+                _mm256_i32gather_pd::<8>(xb.add(a), i3),
+                _mm256_i32gather_pd::<8>(xb.add(a), j3),
+            )
+        });
+        let ghosts = (rows.ghost[q..q + 4].as_ptr() as *const u32).read_unaligned();
+        if ghosts != 0 {
+            for (a, d) in d.iter_mut().enumerate() {
+                let (si, sj) = (
+                    _mm256_i32gather_pd::<8>(sb.add(a), i3),
+                    _mm256_i32gather_pd::<8>(sb.add(a), j3),
+                );
+                *d = _mm256_sub_pd(*d, _mm256_sub_pd(sj, si));
+            }
+        }
+        let rsq = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
+            _mm256_mul_pd(d[2], d[2]),
+        );
+        let hit = _mm256_cmp_pd::<_CMP_LT_OQ>(rsq, _mm256_loadu_pd(rows.cut_sq[q..q + 4].as_ptr()));
+        let bits = _mm256_movemask_pd(hit) as usize;
+        // compress-store: all four lanes are written, the touching ones first
+        let pw = _mm256_loadu_si256(wide[bits].as_ptr() as *const __m256i);
+        let pn = _mm256_loadu_si256(narrow[bits].as_ptr() as *const __m256i);
+        let pack = |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), pw));
+        let pack32 = |v: __m128i| {
+            _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castsi128_si256(v), pn))
+        };
+        _mm256_storeu_pd(t.dx[n..n + 4].as_mut_ptr(), pack(d[0]));
+        _mm256_storeu_pd(t.dy[n..n + 4].as_mut_ptr(), pack(d[1]));
+        _mm256_storeu_pd(t.dz[n..n + 4].as_mut_ptr(), pack(d[2]));
+        _mm256_storeu_pd(t.rsq[n..n + 4].as_mut_ptr(), pack(rsq));
+        let qv = _mm_add_epi32(_mm_set1_epi32(q as i32), lanes);
+        _mm_storeu_si128(t.q[n..n + 4].as_mut_ptr() as *mut __m128i, pack32(qv));
+        _mm_storeu_si128(
+            t.k[n..n + 4].as_mut_ptr() as *mut __m128i,
+            pack32(_mm_sub_epi32(iv, first_v)),
+        );
+        n += bits.count_ones() as usize;
+        // "may be nonzero" flags: the new ones are the hits; pairs that were live and
+        // are now apart (rare) get their zeroes
+        let h = q - p0;
+        let flags = live[h..h + 4].as_mut_ptr() as *mut u32;
+        let was = flags.read_unaligned();
+        let now = bytes[bits];
+        if was & !now != 0 {
+            for l in 0..4 {
+                if (was & !now) >> (8 * l) & 1 != 0 {
+                    hist[h + l] = ZERO;
+                    *lower.get_mut(rows.partner_pos[q + l] as usize) = PairForce::default();
+                }
+            }
+        }
+        flags.write_unaligned(now);
+        q += 4;
+    }
+    (q, n)
+}
+
+/// The canonical separation of a pair whose owner `i` has the lower id:
+/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals.
+#[inline(always)]
+fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
+    let (xi, xj) = (p.x[i], p.x[j]);
+    let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
+    if ghost {
+        let (si, sj) = (p.shift[i], p.shift[j]);
+        [
+            dx[0] - (sj[0] - si[0]),
+            dx[1] - (sj[1] - si[1]),
+            dx[2] - (sj[2] - si[2]),
+        ]
+    } else {
+        dx
+    }
+}
+
+/// Pass 2 for touching pair `m` of `t`, one pair at a time.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn contact_scalar(
+    p: &KernelView,
+    table: &ContactTable,
+    rows: &Rows,
+    first: usize,
+    t: &Touching,
+    m: usize,
+    hist: &mut [Vec3],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    st: &mut StepStats,
+    worst: &mut f64,
+    update: bool,
+    dt: f64,
+) {
+    let q = t.q[m] as usize;
+    let k = t.k[m] as usize;
+    let p0 = rows.pair_start[first] as usize;
+    let i = first + k;
+    let j = rows.partner[q] as usize;
+    let ps = &rows.statics[q];
+    // the owner has the lower id: this is the canonical separation
+    let dx = [t.dx[m], t.dy[m], t.dz[m]];
+    let rsq = t.rsq[m];
+    let (radi, radj) = (ps.radi, ps.radj);
+    let radsum = radi + radj;
+    let g = ContactGeometry::pair(
+        dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,
+    );
+    let params = &table.params[ps.law as usize];
+    let polyhertz = match params.model {
+        // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
+        ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
+        _ => 1.0,
+    };
+    let (f, tq) = params.force(&g, polyhertz, &mut hist[q - p0], update, dt);
+    fc[k] = [fc[k][0] + f[0], fc[k][1] + f[1], fc[k][2] + f[2]];
+    tc[k] = [
+        tc[k][0] - radi * tq[0],
+        tc[k][1] - radi * tq[1],
+        tc[k][2] - radi * tq[2],
+    ];
+    *lower.get_mut(rows.partner_pos[q] as usize) = PairForce {
+        force: f,
+        torque: tq,
+    };
+    track_overlap(p, rows, st, worst, g.overlap, radi, radj, i, q);
+}
+
+/// Keeps the largest overlap relative to the smaller diameter, without a division per
+/// contact.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn track_overlap(
+    p: &KernelView,
+    rows: &Rows,
+    st: &mut StepStats,
+    worst: &mut f64,
+    overlap: f64,
+    radi: f64,
+    radj: f64,
+    i: usize,
+    q: usize,
+) {
+    if overlap > *worst * 2.0 * radi.min(radj) || overlap.is_nan() {
+        let frac = overlap / (2.0 * radi.min(radj));
+        *worst = worst.max(frac);
+        worse_overlap(st, frac, (p.id[i], rows.partner_id[q]));
+    }
+}
+
+/// Pass 2 in groups of four touching pairs with AVX2 ([`contact_group_avx2`]); returns
+/// how many pairs it did (a multiple of four), the rest being left to the scalar path.
+/// Groups with a law without history are done by [`contact_scalar`].
+///
+/// # Safety
+/// The CPU must have AVX2; `t` must hold the `n_touch` touching pairs of this chunk
+/// found by [`find_touching`]; the lists must be consistent (as built by
+/// `NeighborList::build`) and their indices fit 32-bit gather offsets.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn contacts_avx2(
+    p: &KernelView,
+    table: &ContactTable,
+    rows: &Rows,
+    first: usize,
+    t: &Touching,
+    n_touch: usize,
+    hist: &mut [Vec3],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    st: &mut StepStats,
+    worst: &mut f64,
+    update: bool,
+    dt: f64,
+) -> usize {
+    // One law for every pair of types (the usual case): its coefficients are broadcast
+    // once, and no pair's law is looked up.
+    let c0 = &table.params[0];
+    let uniform = table.params.iter().all(|c| c == c0) && c0.model.has_history();
+    let broadcast = LawLanes::new([c0; 4]);
+    let mut m = 0;
+    while m + 4 <= n_touch {
+        let q: [usize; 4] = std::array::from_fn(|l| t.q[m + l] as usize);
+        let law = if uniform {
+            broadcast
+        } else {
+            let c = q.map(|q| &table.params[rows.statics[q].law as usize]);
+            if c.iter().any(|c| !c.model.has_history()) {
+                for l in m..m + 4 {
+                    contact_scalar(
+                        p, table, rows, first, t, l, hist, lower, fc, tc, st, worst, update, dt,
+                    );
+                }
+                m += 4;
+                continue;
+            }
+            LawLanes::new(c)
+        };
+        contact_group_avx2(
+            p, &law, rows, first, t, m, hist, lower, fc, tc, st, worst, update, dt,
+        );
+        m += 4;
+    }
+    m
+}
+
+/// The coefficients of four pairs' laws, lane by lane (`limit`, `hertz`: all-ones lanes
+/// where `limit_damping` is set, where the law is `HertzHistory`).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct LawLanes {
+    kn: std::arch::x86_64::__m256d,
+    kt: std::arch::x86_64::__m256d,
+    gamma_n: std::arch::x86_64::__m256d,
+    gamma_t: std::arch::x86_64::__m256d,
+    mu: std::arch::x86_64::__m256d,
+    limit: std::arch::x86_64::__m256d,
+    hertz: std::arch::x86_64::__m256d,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl LawLanes {
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn new(c: [&crate::contact::ContactParams; 4]) -> Self {
+        use std::arch::x86_64::*;
+        let f = |g: fn(&crate::contact::ContactParams) -> f64| {
+            _mm256_setr_pd(g(c[0]), g(c[1]), g(c[2]), g(c[3]))
+        };
+        let b = |g: fn(&crate::contact::ContactParams) -> bool| {
+            let m = |l: usize| -(g(c[l]) as i64);
+            _mm256_castsi256_pd(_mm256_setr_epi64x(m(0), m(1), m(2), m(3)))
+        };
+        LawLanes {
+            kn: f(|c| c.kn),
+            kt: f(|c| c.kt),
+            gamma_n: f(|c| c.gamma_n),
+            gamma_t: f(|c| c.gamma_t),
+            mu: f(|c| c.mu),
+            limit: b(|c| c.limit_damping),
+            hertz: b(|c| c.model == ContactModel::HertzHistory),
+        }
+    }
+}
+
+/// Pass 2 for the four touching pairs `m..m + 4` of `t` in the lanes of AVX2 vectors,
+/// operation for operation as [`contact_scalar`] (see `ContactGeometry::pair`,
+/// `hertz_history::force` and `history_contact`, whose lines are mirrored in order).
+/// The two history laws share one path (Hooke's Hertz factor is 1, and multiplying by
+/// 1 is exact); the branches of the law become masks: `limit_damping`, the Coulomb
+/// test (its three-way form kept as is) and the sliding rescale, whose lanes are
+/// computed for all four pairs and blended in where they apply.
+///
+/// # Safety
+/// As [`contacts_avx2`], with `m + 4 <= n_touch` and history laws in all four lanes.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn contact_group_avx2(
+    p: &KernelView,
+    law: &LawLanes,
+    rows: &Rows,
+    first: usize,
+    t: &Touching,
+    m: usize,
+    hist: &mut [Vec3],
+    lower: &SharedMut<PairForce>,
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    st: &mut StepStats,
+    worst: &mut f64,
+    update: bool,
+    dt: f64,
+) {
+    use std::arch::x86_64::*;
+    macro_rules! add {
+        ($a:expr, $b:expr) => {
+            _mm256_add_pd($a, $b)
+        };
+    }
+    macro_rules! sub {
+        ($a:expr, $b:expr) => {
+            _mm256_sub_pd($a, $b)
+        };
+    }
+    macro_rules! mul {
+        ($a:expr, $b:expr) => {
+            _mm256_mul_pd($a, $b)
+        };
+    }
+    macro_rules! div {
+        ($a:expr, $b:expr) => {
+            _mm256_div_pd($a, $b)
+        };
+    }
+    let LawLanes {
+        kn,
+        kt,
+        gamma_n,
+        gamma_t,
+        mu,
+        limit,
+        hertz,
+    } = *law;
+    let p0 = rows.pair_start[first] as usize;
+    // indices: pairs q, owners k (in the chunk) and i (slots), partners j, histories h
+    let qv = _mm_loadu_si128(t.q[m..m + 4].as_ptr() as *const __m128i);
+    let kv = _mm_loadu_si128(t.k[m..m + 4].as_ptr() as *const __m128i);
+    let iv = _mm_add_epi32(kv, _mm_set1_epi32(first as i32));
+    let jv = _mm_i32gather_epi32::<4>(rows.partner.as_ptr() as *const i32, qv);
+    let hv = _mm_sub_epi32(qv, _mm_set1_epi32(p0 as i32));
+    let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
+    let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
+    let (i3, j3, h3) = (three(iv), three(jv), three(hv));
+    // PairStatic is #[repr(C)] { meff, radi, radj, law + ghost }: four f64 per pair
+    let q4 = _mm_slli_epi32::<2>(qv);
+    let sb = rows.statics.as_ptr() as *const f64;
+    let meff = _mm256_i32gather_pd::<8>(sb, q4);
+    let radi = _mm256_i32gather_pd::<8>(sb.add(1), q4);
+    let radj = _mm256_i32gather_pd::<8>(sb.add(2), q4);
+    let vec3 = |base: *const Vec3, idx: __m128i| {
+        let b = base as *const f64;
+        [
+            _mm256_i32gather_pd::<8>(b, idx),
+            _mm256_i32gather_pd::<8>(b.add(1), idx),
+            _mm256_i32gather_pd::<8>(b.add(2), idx),
+        ]
+    };
+    let vi = vec3(p.v.as_ptr(), i3);
+    let vj = vec3(p.v.as_ptr(), j3);
+    let wi = vec3(p.omega.as_ptr(), i3);
+    let wj = vec3(p.omega.as_ptr(), j3);
+    let mut s = vec3(hist.as_ptr(), h3);
+    let dx = [
+        _mm256_loadu_pd(t.dx[m..m + 4].as_ptr()),
+        _mm256_loadu_pd(t.dy[m..m + 4].as_ptr()),
+        _mm256_loadu_pd(t.dz[m..m + 4].as_ptr()),
+    ];
+    let rsq = _mm256_loadu_pd(t.rsq[m..m + 4].as_ptr());
+    let one = _mm256_set1_pd(1.0);
+    let zero = _mm256_setzero_pd();
+    let sign = _mm256_set1_pd(-0.0);
+
+    // ContactGeometry::pair
+    let r = _mm256_sqrt_pd(rsq);
+    let rinv = div!(one, r);
+    let rsqinv = div!(one, rsq);
+    let vr = [sub!(vi[0], vj[0]), sub!(vi[1], vj[1]), sub!(vi[2], vj[2])];
+    let vnnr = add!(
+        add!(mul!(vr[0], dx[0]), mul!(vr[1], dx[1])),
+        mul!(vr[2], dx[2])
+    );
+    let vn: [__m256d; 3] = std::array::from_fn(|a| mul!(mul!(dx[a], vnnr), rsqinv));
+    let vt: [__m256d; 3] = std::array::from_fn(|a| sub!(vr[a], vn[a]));
+    let wr: [__m256d; 3] =
+        std::array::from_fn(|a| mul!(add!(mul!(radi, wi[a]), mul!(radj, wj[a])), rinv));
+    let vtr = [
+        sub!(vt[0], sub!(mul!(dx[2], wr[1]), mul!(dx[1], wr[2]))),
+        sub!(vt[1], sub!(mul!(dx[0], wr[2]), mul!(dx[2], wr[0]))),
+        sub!(vt[2], sub!(mul!(dx[1], wr[0]), mul!(dx[0], wr[1]))),
+    ];
+    let radsum = add!(radi, radj);
+    let overlap = sub!(radsum, r);
+    // the Hertz factor, 1 for Hooke
+    let polyhertz = _mm256_blendv_pd(
+        one,
+        _mm256_sqrt_pd(div!(mul!(mul!(overlap, radi), radj), radsum)),
+        hertz,
+    );
+
+    // hertz_history::force (hooke_history::force without the factor)
+    let damp = mul!(mul!(mul!(meff, gamma_n), vnnr), rsqinv);
+    let mut ccel = sub!(mul!(mul!(kn, overlap), rinv), damp);
+    ccel = mul!(ccel, polyhertz);
+    let clamp = _mm256_and_pd(limit, _mm256_cmp_pd::<_CMP_LT_OQ>(ccel, zero));
+    ccel = _mm256_andnot_pd(clamp, ccel);
+
+    // history_contact
+    if update {
+        let dtv = _mm256_set1_pd(dt);
+        s = std::array::from_fn(|a| add!(s[a], mul!(vtr[a], dtv)));
+    }
+    let shrmag2 = add!(add!(mul!(s[0], s[0]), mul!(s[1], s[1])), mul!(s[2], s[2]));
+    let rsht = mul!(
+        add!(
+            add!(mul!(s[0], dx[0]), mul!(s[1], dx[1])),
+            mul!(s[2], dx[2])
+        ),
+        rsqinv
+    );
+    if update {
+        s = std::array::from_fn(|a| sub!(s[a], mul!(rsht, dx[a])));
+    }
+    let mgt = mul!(meff, gamma_t);
+    let neg_polyhertz = _mm256_xor_pd(polyhertz, sign);
+    let mut fs: [__m256d; 3] =
+        std::array::from_fn(|a| mul!(neg_polyhertz, add!(mul!(kt, s[a]), mul!(mgt, vtr[a]))));
+    let fsmag2 = add!(
+        add!(mul!(fs[0], fs[0]), mul!(fs[1], fs[1])),
+        mul!(fs[2], fs[2])
+    );
+    let fn_ = mul!(mu, _mm256_andnot_pd(sign, mul!(ccel, r)));
+    let fn2 = mul!(fn_, fn_);
+    let wide = _mm256_cmp_pd::<_CMP_GT_OQ>(fn2, _mm256_set1_pd(1e-290));
+    let below = _mm256_and_pd(
+        wide,
+        _mm256_cmp_pd::<_CMP_LT_OQ>(fsmag2, mul!(fn2, _mm256_set1_pd(1.0 - 4.0 * f64::EPSILON))),
+    );
+    let above = _mm256_and_pd(
+        wide,
+        _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag2, mul!(fn2, _mm256_set1_pd(1.0 + 4.0 * f64::EPSILON))),
+    );
+    let fsmag = _mm256_sqrt_pd(fsmag2);
+    let sliding = _mm256_andnot_pd(
+        below,
+        _mm256_or_pd(above, _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_)),
+    );
+    if _mm256_movemask_pd(sliding) != 0 {
+        let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(shrmag2, zero);
+        let rescale = _mm256_and_pd(sliding, nonzero);
+        let cancel = _mm256_andnot_pd(nonzero, sliding);
+        let ratio = div!(fn_, fsmag);
+        for a in 0..3 {
+            let c = div!(mul!(mgt, vtr[a]), kt);
+            s[a] = _mm256_blendv_pd(s[a], sub!(mul!(ratio, add!(s[a], c)), c), rescale);
+            fs[a] = _mm256_andnot_pd(cancel, _mm256_blendv_pd(fs[a], mul!(fs[a], ratio), rescale));
+        }
+    }
+    let f: [__m256d; 3] = std::array::from_fn(|a| add!(mul!(dx[a], ccel), fs[a]));
+    let tor = [
+        mul!(rinv, sub!(mul!(dx[1], fs[2]), mul!(dx[2], fs[1]))),
+        mul!(rinv, sub!(mul!(dx[2], fs[0]), mul!(dx[0], fs[2]))),
+        mul!(rinv, sub!(mul!(dx[0], fs[1]), mul!(dx[1], fs[0]))),
+    ];
+    let rt: [__m256d; 3] = std::array::from_fn(|a| mul!(radi, tor[a]));
+
+    // Scatter, lane by lane in row order. Lanes are turned into records by 4x4
+    // transposes: (f, t_x) and (t_y, t_z) make the 48-byte force entry; the owner sums
+    // are read-modify-writes of three doubles (as 2 + 1), so that lanes of one owner
+    // chain through memory in order.
+    let [fl, rl, sl] = [
+        [f[0], f[1], f[2], tor[0]],
+        [rt[0], rt[1], rt[2], zero],
+        [s[0], s[1], s[2], zero],
+    ]
+    .map(|v| transpose4(v));
+    let tyz = [
+        _mm256_unpacklo_pd(tor[1], tor[2]),
+        _mm256_unpackhi_pd(tor[1], tor[2]),
+    ];
+    let k: [usize; 4] = std::array::from_fn(|l| t.k[m + l] as usize);
+    let h: [usize; 4] = std::array::from_fn(|l| t.q[m + l] as usize - p0);
+    let pp = [
+        _mm_extract_epi32::<0>(ppv),
+        _mm_extract_epi32::<1>(ppv),
+        _mm_extract_epi32::<2>(ppv),
+        _mm_extract_epi32::<3>(ppv),
+    ];
+    let (fcp, tcp, hp, lp) = (
+        fc.as_mut_ptr() as *mut f64,
+        tc.as_mut_ptr() as *mut f64,
+        hist.as_mut_ptr() as *mut f64,
+        lower.as_mut_ptr(),
+    );
+    for l in 0..4 {
+        debug_assert!(k[l] < fc.len() && h[l] < hist.len() && (pp[l] as usize) < lower.len());
+        let e = lp.add(pp[l] as u32 as usize) as *mut f64;
+        _mm256_storeu_pd(e, fl[l]);
+        let yz = if l % 2 == 0 { tyz[0] } else { tyz[1] };
+        _mm_storeu_pd(
+            e.add(4),
+            if l < 2 {
+                _mm256_castpd256_pd128(yz)
+            } else {
+                _mm256_extractf128_pd::<1>(yz)
+            },
+        );
+        store3(hp.add(3 * h[l]), sl[l]);
+        let (fk, tk) = (fcp.add(3 * k[l]), tcp.add(3 * k[l]));
+        store3(fk, add!(load3(fk), fl[l]));
+        store3(tk, sub!(load3(tk), rl[l]));
+    }
+    // overlaps: the test with the group's starting `worst` lets through every lane the
+    // exact sequential test could accept (`worst` only grows)
+    let thresh = mul!(
+        mul!(_mm256_set1_pd(*worst), _mm256_set1_pd(2.0)),
+        _mm256_min_pd(radi, radj)
+    );
+    if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLE_UQ>(overlap, thresh)) != 0 {
+        let out = |v: __m256d| {
+            let mut o = [0.0f64; 4];
+            _mm256_storeu_pd(o.as_mut_ptr(), v);
+            o
+        };
+        let (ov, ri, rj) = (out(overlap), out(radi), out(radj));
+        for l in 0..4 {
+            track_overlap(
+                p,
+                rows,
+                st,
+                worst,
+                ov[l],
+                ri[l],
+                rj[l],
+                first + k[l],
+                h[l] + p0,
+            );
+        }
+    }
+}
+
+/// Rows `v[0..4]` of a 4x4 matrix of lanes to its columns.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+fn transpose4(v: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::__m256d; 4] {
+    use std::arch::x86_64::*;
+    let (a, b) = (
+        _mm256_unpacklo_pd(v[0], v[1]),
+        _mm256_unpackhi_pd(v[0], v[1]),
+    );
+    let (c, d) = (
+        _mm256_unpacklo_pd(v[2], v[3]),
+        _mm256_unpackhi_pd(v[2], v[3]),
+    );
+    [
+        _mm256_permute2f128_pd::<0x20>(a, c),
+        _mm256_permute2f128_pd::<0x20>(b, d),
+        _mm256_permute2f128_pd::<0x31>(a, c),
+        _mm256_permute2f128_pd::<0x31>(b, d),
+    ]
+}
+
+/// The three doubles at `p` into lanes 0..3 (lane 3 zero).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn load3(p: *const f64) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    _mm256_insertf128_pd::<1>(
+        _mm256_castpd128_pd256(_mm_loadu_pd(p)),
+        _mm_load_sd(p.add(2)),
+    )
+}
+
+/// Lanes 0..3 of `v` to the three doubles at `p`.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn store3(p: *mut f64, v: std::arch::x86_64::__m256d) {
+    use std::arch::x86_64::*;
+    _mm_storeu_pd(p, _mm256_castpd256_pd128(v));
+    _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(v));
+}
