@@ -863,35 +863,38 @@ fn body_forces_chunk(
         ..Default::default()
     };
     let mut bad = None;
-    for k in 0..fc.len() {
-        let i = first + k;
-        if p.frozen[i] {
+    // the chunk's slices, so that the loop indexes them without bounds checks
+    let n = fc.len();
+    let r = first..first + n;
+    let (frozen, mass, radius) = (
+        &p.frozen[r.clone()],
+        &p.mass[r.clone()],
+        &p.radius[r.clone()],
+    );
+    let (x, v, omega, id) = (
+        &p.x[r.clone()],
+        &p.v[r.clone()],
+        &p.omega[r.clone()],
+        &p.id[r],
+    );
+    let (tc, wh) = (&mut tc[..n], &mut wh[..n * nw]);
+    for k in 0..n {
+        if frozen[k] {
             fc[k] = ZERO;
             tc[k] = ZERO;
             continue;
         }
-        let (m, ri) = (p.mass[i], p.radius[i]);
+        let (m, ri) = (mass[k], radius[k]);
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-        for (w, wall) in walls.iter().enumerate() {
-            let ov = wall.apply(
-                p.x[i],
-                p.v[i],
-                p.omega[i],
-                ri,
-                m,
-                &mut wh[k * nw + w],
-                f,
-                tq,
-                update,
-                dt,
-            );
+        for (wall, h) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]) {
+            let ov = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt);
             if ov > 0.0 {
-                worse_overlap(&mut worst, ov / (2.0 * ri), (p.id[i], u64::MAX));
+                worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
             }
         }
         if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
-            bad = min_id(bad, Some(p.id[i]));
+            bad = min_id(bad, Some(id[k]));
         }
     }
     (worst.max_overlap_fraction, worst.max_overlap_ids, bad)

@@ -38,11 +38,18 @@ impl Wall {
     #[inline(always)]
     pub fn separation(&self, x: Vec3) -> Vec3 {
         let mut d = [0.0; 3];
-        d[self.axis] = match self.side {
+        d[self.axis] = self.distance(x);
+        d
+    }
+
+    /// The component of [`Wall::separation`] along the wall's axis (the other two are
+    /// zero).
+    #[inline(always)]
+    pub fn distance(&self, x: Vec3) -> f64 {
+        match self.side {
             WallSide::Above => x[self.axis] - self.position,
             WallSide::Below => -(self.position - x[self.axis]),
-        };
-        d
+        }
     }
 
     /// Adds this wall's force and torque on one particle to `force`, `torque`. The shear
@@ -63,13 +70,20 @@ impl Wall {
         update: bool,
         dt: f64,
     ) -> f64 {
-        let dx = self.separation(x);
-        let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        // |separation|^2 is d^2 + (+0) + (+0) in some order, and adding +0 to d^2 (which
+        // is >= +0 or NaN) changes no bit: it is d^2 itself, without building the vector
+        let d = self.distance(x);
+        let rsq = d * d;
         // LAMMPS fix_wall_gran.cpp: no contact when rsq > radius^2
         if rsq > radius * radius {
-            *history = [0.0; 3];
+            // the history is zeroed; most particles are far from most walls, whose
+            // history is then zero already and is not written again
+            if history.iter().any(|c| c.to_bits() != 0) {
+                *history = [0.0; 3];
+            }
             return 0.0;
         }
+        let dx = self.separation(x);
         let g = ContactGeometry::wall(dx, rsq, radius, v, omega, mass);
         let polyhertz = (g.overlap * radius).sqrt();
         let (f, tor) = self.params.force(&g, polyhertz, history, update, dt);
