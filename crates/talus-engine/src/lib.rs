@@ -17,6 +17,7 @@ pub mod neighbor;
 mod pair_kernel;
 pub mod particles;
 mod shared;
+mod simd;
 pub mod simulation;
 pub mod timers;
 pub mod vec3;

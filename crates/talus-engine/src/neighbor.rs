@@ -281,6 +281,10 @@ impl NeighborList {
             b.z.push(x[2] + sh[2]);
             b.r.push(p.radius[s]);
         }
+        // padding read (and masked off) by the vector scan's last group of four
+        for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
+            v.extend_from_slice(&[0.0; BIN_PAD]);
+        }
     }
 
     /// Spatial order of the locals (by cell of a grid of edge `cutoff`), for
@@ -318,7 +322,7 @@ impl NeighborList {
             cell_of: &self.cell_of,
             binned: &self.binned,
         };
-        let avx2 = has_avx2();
+        let avx2 = crate::simd::use_avx2();
         let skin = self.skin;
         self.chunk_rows[..nchunks]
             .par_iter_mut()
@@ -330,7 +334,7 @@ impl NeighborList {
                     // SAFETY: the CPU has AVX2 (checked at run time).
                     return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
                 }
-                full_rows_chunk(p, &grid, skin, range, buf)
+                full_rows_chunk(p, &grid, skin, range, buf, false)
             });
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row)
@@ -433,6 +437,9 @@ struct Grid<'a> {
     binned: &'a Binned,
 }
 
+/// Entries past the last slot in the [`Binned`] arrays.
+const BIN_PAD: usize = 3;
+
 /// Shifted positions and radii of all slots in cell order (structure of arrays, so the
 /// candidate test vectorises).
 #[derive(Default, Debug)]
@@ -441,17 +448,6 @@ struct Binned {
     y: Vec<f64>,
     z: Vec<f64>,
     r: Vec<f64>,
-}
-
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// [`full_rows_chunk`] compiled for AVX2 (same results: Rust never contracts `a * b + c`
@@ -465,7 +461,7 @@ unsafe fn full_rows_chunk_avx2(
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
 ) {
-    full_rows_chunk(p, grid, skin, range, buf)
+    full_rows_chunk(p, grid, skin, range, buf, true)
 }
 
 struct RowsOut<'a> {
@@ -503,6 +499,7 @@ fn full_rows_chunk(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
+    avx2: bool,
 ) {
     let dims = grid.dims;
     let b = grid.binned;
@@ -527,8 +524,15 @@ fn full_rows_chunk(
                     grid.cell_start[c0] as usize,
                     grid.cell_start[c1 + 1] as usize,
                 );
-                if buf.hits.len() < hits + (s1 - s0) {
+                // (four spare entries for the vector scan's compress-stores)
+                if buf.hits.len() < hits + (s1 - s0) + 4 {
                     buf.hits.resize(hits + (s1 - s0) + 64, 0);
+                }
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: AVX2 checked by the caller; room for the hits reserved above.
+                    hits = unsafe { scan_avx2(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
+                    continue;
                 }
                 let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
                 for k in 0..bx.len() {
@@ -537,7 +541,7 @@ fn full_rows_chunk(
                     // tiny margin keeps every pair the exact separation would accept.
                     let (dx, dy, dz) = (xi[0] - bx[k], xi[1] - by[k], xi[2] - bz[k]);
                     let cut = (ri + br[k]) + skin;
-                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * (1.0 + 1e-12);
+                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN;
                     buf.hits[hits] = (s0 + k) as u32;
                     hits += hit as usize;
                 }
@@ -553,6 +557,66 @@ fn full_rows_chunk(
         buf.entries[start..].sort_unstable_by_key(|e| e.0);
         buf.counts.push((buf.entries.len() - start) as u32);
     }
+}
+
+/// The squared cut-off's relative margin of the candidate test.
+const CUT_MARGIN: f64 = 1.0 + 1e-12;
+
+/// The candidate test of [`full_rows_chunk`] over binned slots `s0..s1`, four at a time
+/// in AVX2 lanes (the same operations, so the same bits), the indices of the hits
+/// compress-stored to `hits[n..]`. Returns the new hit count. Reads up to three entries
+/// past `s1` (the binned arrays are padded), whose lanes are masked off.
+///
+/// # Safety
+/// AVX2; `hits` must have room for `n + (s1 - s0) + 4` entries; `s1 <= ` the number of
+/// binned slots.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn scan_avx2(
+    xi: Vec3,
+    ri: f64,
+    skin: f64,
+    b: &Binned,
+    s0: usize,
+    s1: usize,
+    hits: &mut [u32],
+    mut n: usize,
+) -> usize {
+    use std::arch::x86_64::*;
+    debug_assert!(hits.len() >= n + (s1 - s0) + 4 && b.x.len() >= s1 + BIN_PAD);
+    let (x, y, z) = (
+        _mm256_set1_pd(xi[0]),
+        _mm256_set1_pd(xi[1]),
+        _mm256_set1_pd(xi[2]),
+    );
+    let (r, sk, margin) = (
+        _mm256_set1_pd(ri),
+        _mm256_set1_pd(skin),
+        _mm256_set1_pd(CUT_MARGIN),
+    );
+    let lanes = _mm_setr_epi32(0, 1, 2, 3);
+    let mut k = s0;
+    while k < s1 {
+        let dx = _mm256_sub_pd(x, _mm256_loadu_pd(b.x.as_ptr().add(k)));
+        let dy = _mm256_sub_pd(y, _mm256_loadu_pd(b.y.as_ptr().add(k)));
+        let dz = _mm256_sub_pd(z, _mm256_loadu_pd(b.z.as_ptr().add(k)));
+        let cut = _mm256_add_pd(_mm256_add_pd(r, _mm256_loadu_pd(b.r.as_ptr().add(k))), sk);
+        let d2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
+        let hit = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(_mm256_mul_pd(cut, cut), margin));
+        let mut bits = _mm256_movemask_pd(hit) as usize;
+        if s1 - k < 4 {
+            bits &= (1 << (s1 - k)) - 1;
+        }
+        let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), lanes);
+        n += crate::simd::compress_store_u32(hits.as_mut_ptr().add(n), idx, bits);
+        k += 4;
+    }
+    n
 }
 
 /// Copies a chunk's rows into the CSR arrays and fills its pairs, taking each pair's

@@ -79,22 +79,6 @@ impl Touching {
     }
 }
 
-/// Whether the AVX2 kernel is used: the CPU has it, and `TALUS_SCALAR` is not set in the
-/// environment (a switch to check that both kernels give the same bits).
-pub(crate) fn use_avx2() -> bool {
-    static USE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *USE.get_or_init(|| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            std::is_x86_feature_detected!("avx2") && std::env::var_os("TALUS_SCALAR").is_none()
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            false
-        }
-    })
-}
-
 /// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
 /// owner, the force and torque of its higher-id partners summed in id order into `fc`,
 /// `tc`, and every pair's `(F, t)` written to `lower` for its partner. `hist` and `live`
@@ -124,7 +108,7 @@ pub(crate) unsafe fn pair_rows_chunk(
         ..Default::default()
     };
     // (the gathers index with 32-bit offsets: 3 per slot, 4 per pair static)
-    let avx2 = use_avx2()
+    let avx2 = crate::simd::use_avx2()
         && p.x.len() < (i32::MAX / 3) as usize
         && rows.statics.len() < (i32::MAX / 4) as usize;
     let n_touch = find_touching(p, rows, first, hist, live, lower, fc, tc, t, avx2);
@@ -221,32 +205,6 @@ unsafe fn test_pair(
     hit
 }
 
-/// For a 4-bit mask of lanes: the `_mm256_permutevar8x32` indices that move the 64-bit
-/// lanes set in the mask to the front, in order; the same for 32-bit lanes; and the mask
-/// as four bytes 0 or 1 (`bool`s).
-const COMPRESS: ([[i32; 8]; 16], [[i32; 8]; 16], [u32; 16]) = {
-    let mut wide = [[0i32; 8]; 16];
-    let mut narrow = [[0i32; 8]; 16];
-    let mut bytes = [0u32; 16];
-    let mut bits = 0;
-    while bits < 16 {
-        let mut o = 0;
-        let mut l: i32 = 0;
-        while l < 4 {
-            if bits & (1 << l) != 0 {
-                wide[bits][2 * o] = 2 * l;
-                wide[bits][2 * o + 1] = 2 * l + 1;
-                narrow[bits][o] = l;
-                bytes[bits] |= 1 << (8 * l);
-                o += 1;
-            }
-            l += 1;
-        }
-        bits += 1;
-    }
-    (wide, narrow, bytes)
-};
-
 /// Pass 1 over the chunk's pairs `p0..p1`, four at a time: gathers of the positions,
 /// `|d|^2` and the test in vector lanes (the same operations as [`test_pair`], so the
 /// same bits: the shift term is applied to all four lanes when one is a ghost pair,
@@ -273,7 +231,8 @@ unsafe fn find_touching_avx2(
 ) -> (usize, usize) {
     use std::arch::x86_64::*;
     debug_assert!(t.q.len() >= p1 - p0 + 4 && live.len() == p1 - p0 && hist.len() == p1 - p0);
-    let (wide, narrow, bytes) = (&COMPRESS.0, &COMPRESS.1, &COMPRESS.2);
+    use crate::simd::{compress_store_u32, COMPRESS};
+    let (wide, bytes) = (&COMPRESS.0, &COMPRESS.2);
     let (xb, sb) = (p.x.as_ptr() as *const f64, p.shift.as_ptr() as *const f64);
     let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
     let lanes = _mm_setr_epi32(0, 1, 2, 3);
@@ -308,22 +267,14 @@ unsafe fn find_touching_avx2(
         let bits = _mm256_movemask_pd(hit) as usize;
         // compress-store: all four lanes are written, the touching ones first
         let pw = _mm256_loadu_si256(wide[bits].as_ptr() as *const __m256i);
-        let pn = _mm256_loadu_si256(narrow[bits].as_ptr() as *const __m256i);
         let pack = |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), pw));
-        let pack32 = |v: __m128i| {
-            _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castsi128_si256(v), pn))
-        };
         _mm256_storeu_pd(t.dx[n..n + 4].as_mut_ptr(), pack(d[0]));
         _mm256_storeu_pd(t.dy[n..n + 4].as_mut_ptr(), pack(d[1]));
         _mm256_storeu_pd(t.dz[n..n + 4].as_mut_ptr(), pack(d[2]));
         _mm256_storeu_pd(t.rsq[n..n + 4].as_mut_ptr(), pack(rsq));
         let qv = _mm_add_epi32(_mm_set1_epi32(q as i32), lanes);
-        _mm_storeu_si128(t.q[n..n + 4].as_mut_ptr() as *mut __m128i, pack32(qv));
-        _mm_storeu_si128(
-            t.k[n..n + 4].as_mut_ptr() as *mut __m128i,
-            pack32(_mm_sub_epi32(iv, first_v)),
-        );
-        n += bits.count_ones() as usize;
+        compress_store_u32(t.q[n..n + 4].as_mut_ptr(), qv, bits);
+        n += compress_store_u32(t.k[n..n + 4].as_mut_ptr(), _mm_sub_epi32(iv, first_v), bits);
         // "may be nonzero" flags: the new ones are the hits; pairs that were live and
         // are now apart (rare) get their zeroes
         let h = q - p0;
@@ -564,6 +515,7 @@ unsafe fn contact_group_avx2(
     update: bool,
     dt: f64,
 ) {
+    use crate::simd::{load3, store3, transpose4};
     use std::arch::x86_64::*;
     macro_rules! add {
         ($a:expr, $b:expr) => {
@@ -799,48 +751,4 @@ unsafe fn contact_group_avx2(
             );
         }
     }
-}
-
-/// Rows `v[0..4]` of a 4x4 matrix of lanes to its columns.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx2")]
-fn transpose4(v: [std::arch::x86_64::__m256d; 4]) -> [std::arch::x86_64::__m256d; 4] {
-    use std::arch::x86_64::*;
-    let (a, b) = (
-        _mm256_unpacklo_pd(v[0], v[1]),
-        _mm256_unpackhi_pd(v[0], v[1]),
-    );
-    let (c, d) = (
-        _mm256_unpacklo_pd(v[2], v[3]),
-        _mm256_unpackhi_pd(v[2], v[3]),
-    );
-    [
-        _mm256_permute2f128_pd::<0x20>(a, c),
-        _mm256_permute2f128_pd::<0x20>(b, d),
-        _mm256_permute2f128_pd::<0x31>(a, c),
-        _mm256_permute2f128_pd::<0x31>(b, d),
-    ]
-}
-
-/// The three doubles at `p` into lanes 0..3 (lane 3 zero).
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx2")]
-unsafe fn load3(p: *const f64) -> std::arch::x86_64::__m256d {
-    use std::arch::x86_64::*;
-    _mm256_insertf128_pd::<1>(
-        _mm256_castpd128_pd256(_mm_loadu_pd(p)),
-        _mm_load_sd(p.add(2)),
-    )
-}
-
-/// Lanes 0..3 of `v` to the three doubles at `p`.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx2")]
-unsafe fn store3(p: *mut f64, v: std::arch::x86_64::__m256d) {
-    use std::arch::x86_64::*;
-    _mm_storeu_pd(p, _mm256_castpd256_pd128(v));
-    _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(v));
 }
