@@ -51,8 +51,10 @@ pub struct PairStatic {
     pub ghost: bool,
 }
 
-/// What one pair contributed in the last force evaluation.
+/// What one pair contributed in the last force evaluation. `#[repr(C)]`: the AVX2 kernels
+/// move it as six consecutive `f64` (force, then torque).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct PairForce {
     /// Force on the owner (the partner gets `-force`).
     pub force: Vec3,

@@ -745,6 +745,11 @@ fn initial_integrate_chunk(
     v: &mut [Vec3],
     w: &mut [Vec3],
 ) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w) };
+    }
     let mut moved: f64 = 0.0;
     for k in 0..x.len() {
         if frozen[k] {
@@ -764,6 +769,71 @@ fn initial_integrate_chunk(
     moved
 }
 
+/// [`initial_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
+/// (lane-wise the same operations; `|d|^2` summed in scalar order).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn initial_integrate_avx2(
+    dt: f64,
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    xb: &[Vec3],
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> f64 {
+    use crate::simd::{load3, store3};
+    use std::arch::x86_64::*;
+    let n = x.len();
+    let (kick, frozen, f, t, xb, v, w) = (
+        &kick[..n],
+        &frozen[..n],
+        &f[..n],
+        &t[..n],
+        &xb[..n],
+        &mut v[..n],
+        &mut w[..n],
+    );
+    let dtv = _mm256_set1_pd(dt);
+    let mut moved: f64 = 0.0;
+    for k in 0..n {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (
+            _mm256_set1_pd(kick[k].linear),
+            _mm256_set1_pd(kick[k].angular),
+        );
+        let vk = _mm256_add_pd(
+            load3(v[k].as_ptr()),
+            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
+        );
+        let xk = _mm256_add_pd(load3(x[k].as_ptr()), _mm256_mul_pd(dtv, vk));
+        let wk = _mm256_add_pd(
+            load3(w[k].as_ptr()),
+            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
+        );
+        store3(v[k].as_mut_ptr(), vk);
+        store3(x[k].as_mut_ptr(), xk);
+        store3(w[k].as_mut_ptr(), wk);
+        let d = _mm256_sub_pd(xk, load3(xb[k].as_ptr()));
+        let dd = _mm256_mul_pd(d, d);
+        let lo = _mm256_castpd256_pd128(dd);
+        let s = _mm_add_sd(
+            _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
+            _mm256_extractf128_pd::<1>(dd),
+        );
+        moved = moved.max(_mm_cvtsd_f64(s));
+    }
+    moved
+}
+
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
 /// with a non-finite state.
 #[inline(never)]
@@ -778,6 +848,11 @@ fn final_integrate_chunk(
     v: &mut [Vec3],
     w: &mut [Vec3],
 ) -> Option<u64> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { final_integrate_avx2(kick, frozen, f, t, x, id, v, w) };
+    }
     let mut bad: Option<u64> = None;
     for k in 0..v.len() {
         if frozen[k] {
@@ -799,6 +874,68 @@ fn final_integrate_chunk(
     bad
 }
 
+/// [`final_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
+/// (lane-wise the same operations; the finiteness sum stays scalar, in its order).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn final_integrate_avx2(
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    x: &[Vec3],
+    id: &[u64],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> Option<u64> {
+    use crate::simd::{load3, store3};
+    use std::arch::x86_64::*;
+    let n = v.len();
+    let (kick, frozen, f, t, x, id, w) = (
+        &kick[..n],
+        &frozen[..n],
+        &f[..n],
+        &t[..n],
+        &x[..n],
+        &id[..n],
+        &mut w[..n],
+    );
+    let mut bad: Option<u64> = None;
+    for k in 0..n {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (
+            _mm256_set1_pd(kick[k].linear),
+            _mm256_set1_pd(kick[k].angular),
+        );
+        store3(
+            v[k].as_mut_ptr(),
+            _mm256_add_pd(
+                load3(v[k].as_ptr()),
+                _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
+            ),
+        );
+        store3(
+            w[k].as_mut_ptr(),
+            _mm256_add_pd(
+                load3(w[k].as_ptr()),
+                _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
+            ),
+        );
+        let s =
+            x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
+        if !s.is_finite() {
+            bad = min_id(bad, Some(id[k]));
+        }
+    }
+    bad
+}
+
 /// Adds to each particle of a chunk what its lower-id partners wrote for it (`-F`,
 /// `-R t`), in increasing id.
 #[inline(never)]
@@ -811,6 +948,11 @@ fn gather_chunk(
     fc: &mut [Vec3],
     tc: &mut [Vec3],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { gather_chunk_avx2(first, full_start, pair_start, lower, radius, fc, tc) };
+    }
     for k in 0..fc.len() {
         let i = first + k;
         let (mut f, mut tq) = (fc[k], tc[k]);
@@ -829,6 +971,54 @@ fn gather_chunk(
         }
         fc[k] = f;
         tc[k] = tq;
+    }
+}
+
+/// [`gather_chunk`] in AVX2 lanes: a force entry is loaded as `(F, t_x)` and `(t_y, t_z)`
+/// and subtracted times `(1, 1, 1, R)` and `(R, R)` (multiplying by 1 is exact), so every
+/// component gets the same operations in the same order.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_chunk_avx2(
+    first: usize,
+    full_start: &[u32],
+    pair_start: &[u32],
+    lower: &[PairForce],
+    radius: &[f64],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+) {
+    use std::arch::x86_64::*;
+    let n = fc.len();
+    let (full_start, pair_start) = (
+        &full_start[first..first + n + 1],
+        &pair_start[first..first + n + 1],
+    );
+    let (radius, tc) = (&radius[first..first + n], &mut tc[..n]);
+    for k in 0..n {
+        let ri = radius[k];
+        let (s, e) = (
+            (full_start[k] - pair_start[k]) as usize,
+            (full_start[k + 1] - pair_start[k + 1]) as usize,
+        );
+        let (f, tq) = (fc[k], tc[k]);
+        // (f, tq_x) and (tq_y, tq_z)
+        let mut a = _mm256_setr_pd(f[0], f[1], f[2], tq[0]);
+        let mut b = _mm_setr_pd(tq[1], tq[2]);
+        let (ra, rb) = (_mm256_setr_pd(1.0, 1.0, 1.0, ri), _mm_set1_pd(ri));
+        for l in &lower[s..e] {
+            let p = l as *const PairForce as *const f64;
+            a = _mm256_sub_pd(a, _mm256_mul_pd(_mm256_loadu_pd(p), ra));
+            b = _mm_sub_pd(b, _mm_mul_pd(_mm_loadu_pd(p.add(4)), rb));
+        }
+        let mut o = [0.0f64; 6];
+        _mm256_storeu_pd(o.as_mut_ptr(), a);
+        _mm_storeu_pd(o.as_mut_ptr().add(4), b);
+        fc[k] = [o[0], o[1], o[2]];
+        tc[k] = [o[3], o[4], o[5]];
     }
 }
 
