@@ -57,6 +57,8 @@ pub(crate) struct Touching {
     q: Vec<u32>,
     /// Owner, relative to the chunk's first particle.
     k: Vec<u32>,
+    /// Partner slot (saves pass 2 a gather that its other gathers would wait for).
+    j: Vec<u32>,
     /// Canonical separation, components.
     dx: Vec<f64>,
     dy: Vec<f64>,
@@ -71,6 +73,7 @@ impl Touching {
         if self.q.len() < n {
             self.q.resize(n, 0);
             self.k.resize(n, 0);
+            self.j.resize(n, 0);
             self.dx.resize(n, 0.0);
             self.dy.resize(n, 0.0);
             self.dz.resize(n, 0.0);
@@ -186,10 +189,12 @@ unsafe fn test_pair(
     t: &mut Touching,
 ) -> bool {
     let i = rows.owner[q] as usize;
-    let dx = pair_separation(p, i, rows.partner[q] as usize, rows.ghost[q]);
+    let j = rows.partner[q];
+    let dx = pair_separation(p, i, j as usize, rows.ghost[q]);
     let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
     t.q[n] = q as u32;
     t.k[n] = (i - first) as u32;
+    t.j[n] = j;
     t.dx[n] = dx[0];
     t.dy[n] = dx[1];
     t.dz[n] = dx[2];
@@ -274,6 +279,7 @@ unsafe fn find_touching_avx2(
         _mm256_storeu_pd(t.rsq[n..n + 4].as_mut_ptr(), pack(rsq));
         let qv = _mm_add_epi32(_mm_set1_epi32(q as i32), lanes);
         compress_store_u32(t.q[n..n + 4].as_mut_ptr(), qv, bits);
+        compress_store_u32(t.j[n..n + 4].as_mut_ptr(), jv, bits);
         n += compress_store_u32(t.k[n..n + 4].as_mut_ptr(), _mm_sub_epi32(iv, first_v), bits);
         // "may be nonzero" flags: the new ones are the hits; pairs that were live and
         // are now apart (rare) get their zeroes
@@ -417,12 +423,24 @@ unsafe fn contacts_avx2(
 ) -> usize {
     // One law for every pair of types (the usual case): its coefficients are broadcast
     // once, and no pair's law is looked up.
+    let len = t.q.len();
+    assert!(
+        n_touch <= len
+            && [
+                t.k.len(),
+                t.j.len(),
+                t.dx.len(),
+                t.dy.len(),
+                t.dz.len(),
+                t.rsq.len()
+            ] == [len; 6]
+    );
     let c0 = &table.params[0];
     let uniform = table.params.iter().all(|c| c == c0) && c0.model.has_history();
     let broadcast = LawLanes::new([c0; 4]);
     let mut m = 0;
     while m + 4 <= n_touch {
-        let q: [usize; 4] = std::array::from_fn(|l| t.q[m + l] as usize);
+        let q: [usize; 4] = std::array::from_fn(|l| *t.q.get_unchecked(m + l) as usize);
         let law = if uniform {
             broadcast
         } else {
@@ -548,10 +566,12 @@ unsafe fn contact_group_avx2(
     } = *law;
     let p0 = rows.pair_start[first] as usize;
     // indices: pairs q, owners k (in the chunk) and i (slots), partners j, histories h
-    let qv = _mm_loadu_si128(t.q[m..m + 4].as_ptr() as *const __m128i);
-    let kv = _mm_loadu_si128(t.k[m..m + 4].as_ptr() as *const __m128i);
+    // (`Touching` keeps its vectors the same length, checked once by the caller)
+    let (tq, tk) = (t.q.get_unchecked(m..m + 4), t.k.get_unchecked(m..m + 4));
+    let qv = _mm_loadu_si128(tq.as_ptr() as *const __m128i);
+    let kv = _mm_loadu_si128(tk.as_ptr() as *const __m128i);
     let iv = _mm_add_epi32(kv, _mm_set1_epi32(first as i32));
-    let jv = _mm_i32gather_epi32::<4>(rows.partner.as_ptr() as *const i32, qv);
+    let jv = _mm_loadu_si128(t.j.as_ptr().add(m) as *const __m128i);
     let hv = _mm_sub_epi32(qv, _mm_set1_epi32(p0 as i32));
     let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
     let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
@@ -576,11 +596,11 @@ unsafe fn contact_group_avx2(
     let wj = vec3(p.omega.as_ptr(), j3);
     let mut s = vec3(hist.as_ptr(), h3);
     let dx = [
-        _mm256_loadu_pd(t.dx[m..m + 4].as_ptr()),
-        _mm256_loadu_pd(t.dy[m..m + 4].as_ptr()),
-        _mm256_loadu_pd(t.dz[m..m + 4].as_ptr()),
+        _mm256_loadu_pd(t.dx.as_ptr().add(m)),
+        _mm256_loadu_pd(t.dy.as_ptr().add(m)),
+        _mm256_loadu_pd(t.dz.as_ptr().add(m)),
     ];
-    let rsq = _mm256_loadu_pd(t.rsq[m..m + 4].as_ptr());
+    let rsq = _mm256_loadu_pd(t.rsq.as_ptr().add(m));
     let one = _mm256_set1_pd(1.0);
     let zero = _mm256_setzero_pd();
     let sign = _mm256_set1_pd(-0.0);
@@ -654,11 +674,18 @@ unsafe fn contact_group_avx2(
         wide,
         _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag2, mul!(fn2, _mm256_set1_pd(1.0 + 4.0 * f64::EPSILON))),
     );
-    let fsmag = _mm256_sqrt_pd(fsmag2);
-    let sliding = _mm256_andnot_pd(
-        below,
-        _mm256_or_pd(above, _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_)),
-    );
+    // `below` and `above` exclude each other; the root decides the other lanes, and is
+    // only taken (for all four) when there is such a lane or a lane slides
+    let undecided = _mm256_movemask_pd(_mm256_or_pd(below, above)) != 0b1111;
+    let mut sliding = above;
+    let mut fsmag = zero;
+    if undecided || _mm256_movemask_pd(sliding) != 0 {
+        fsmag = _mm256_sqrt_pd(fsmag2);
+        sliding = _mm256_andnot_pd(
+            below,
+            _mm256_or_pd(above, _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_)),
+        );
+    }
     if _mm256_movemask_pd(sliding) != 0 {
         let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(shrmag2, zero);
         let rescale = _mm256_and_pd(sliding, nonzero);
@@ -692,8 +719,8 @@ unsafe fn contact_group_avx2(
         _mm256_unpacklo_pd(tor[1], tor[2]),
         _mm256_unpackhi_pd(tor[1], tor[2]),
     ];
-    let k: [usize; 4] = std::array::from_fn(|l| t.k[m + l] as usize);
-    let h: [usize; 4] = std::array::from_fn(|l| t.q[m + l] as usize - p0);
+    let k: [usize; 4] = std::array::from_fn(|l| tk[l] as usize);
+    let h: [usize; 4] = std::array::from_fn(|l| tq[l] as usize - p0);
     let pp = [
         _mm_extract_epi32::<0>(ppv),
         _mm_extract_epi32::<1>(ppv),
