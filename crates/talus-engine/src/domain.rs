@@ -50,6 +50,7 @@ impl Domain {
     }
 
     /// Wraps a coordinate into `[lo, hi)` on periodic axes, as LAMMPS `Domain::pbc` does.
+    #[allow(clippy::needless_range_loop)] // one axis of four arrays at a time
     pub fn wrap(&self, x: &mut Vec3) {
         for a in 0..3 {
             if !self.periodic[a] {

@@ -14,9 +14,11 @@
 pub mod contact;
 pub mod domain;
 pub mod neighbor;
+mod pair_kernel;
 pub mod particles;
 pub mod query;
 mod shared;
+mod simd;
 pub mod simulation;
 pub mod timers;
 pub mod vec3;

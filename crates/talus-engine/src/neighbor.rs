@@ -34,7 +34,10 @@ use rayon::prelude::*;
 pub const CHUNK: usize = 512;
 
 /// What the pair kernel needs of a pair that does not change between builds.
+/// `#[repr(C)]`: the AVX2 kernel gathers its fields as `f64` number 0, 1, 2 of a
+/// 32-byte record.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct PairStatic {
     /// Effective mass with LAMMPS' frozen-partner rule.
     pub meff: f64,
@@ -48,14 +51,18 @@ pub struct PairStatic {
     pub ghost: bool,
 }
 
-/// What one pair contributed in the last force evaluation.
+/// What one pair contributed in the last force evaluation. `#[repr(C)]`: the AVX2 kernels
+/// move it as six consecutive `f64` (force, then torque).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct PairForce {
     /// Force on the owner (the partner gets `-force`).
     pub force: Vec3,
     /// Torque vector `t`: the owner gets `-R_owner t`, the partner `-R_partner t`.
     pub torque: Vec3,
 }
+
+const _: () = assert!(std::mem::size_of::<PairStatic>() == 32);
 
 #[derive(Default, Debug)]
 struct ChunkRows {
@@ -98,11 +105,19 @@ pub struct NeighborList {
     pub history: Vec<Vec3>,
     /// Per-pair constants of the kernel.
     pub statics: Vec<PairStatic>,
+    /// Per pair: `(R_i + R_j)^2`, the contact test's bound (same bits as squaring the
+    /// sum in the kernel), kept apart from `statics` so that the test streams 8 bytes.
+    pub(crate) cut_sq: Vec<f64>,
+    /// Per pair: `PairStatic::ghost`, one byte each for the vector contact test.
+    pub(crate) ghost: Vec<bool>,
     /// Per pair: index in `lower_force` of the owner among the partner's lower partners.
     pub partner_pos: Vec<u32>,
     /// Force and torque vector of each pair in the last evaluation, stored in the order of
     /// the partners' rows (see [`NeighborList::lower_range`]).
     pub lower_force: Vec<PairForce>,
+    /// Per pair: `false` when the pair was apart at the last force evaluation since this
+    /// build, so that its history and force entry are known to be zero.
+    pub(crate) pair_live: Vec<bool>,
     old_pair_start: Vec<u32>,
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
@@ -268,6 +283,10 @@ impl NeighborList {
             b.z.push(x[2] + sh[2]);
             b.r.push(p.radius[s]);
         }
+        // padding read (and masked off) by the vector scan's last group of four
+        for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
+            v.extend_from_slice(&[0.0; BIN_PAD]);
+        }
     }
 
     /// Spatial order of the locals (by cell of a grid of edge `cutoff`), for
@@ -305,7 +324,7 @@ impl NeighborList {
             cell_of: &self.cell_of,
             binned: &self.binned,
         };
-        let avx2 = has_avx2();
+        let avx2 = crate::simd::use_avx2();
         let skin = self.skin;
         self.chunk_rows[..nchunks]
             .par_iter_mut()
@@ -317,7 +336,7 @@ impl NeighborList {
                     // SAFETY: the CPU has AVX2 (checked at run time).
                     return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
                 }
-                full_rows_chunk(p, &grid, skin, range, buf)
+                full_rows_chunk(p, &grid, skin, range, buf, false)
             });
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row)
@@ -347,8 +366,13 @@ impl NeighborList {
         self.partner_id.resize(total_pairs, 0);
         self.history.resize(total_pairs, ZERO);
         self.statics.resize(total_pairs, PairStatic::default());
+        self.cut_sq.resize(total_pairs, 0.0);
+        self.ghost.resize(total_pairs, false);
         self.partner_pos.resize(total_pairs, 0);
         self.lower_force.resize(total_pairs, PairForce::default());
+        // histories carried and force entries of the old layout: anything may be nonzero
+        self.pair_live.clear();
+        self.pair_live.resize(total_pairs, true);
         lap(2, &mut times);
         // 3. rows into place, pairs with their carried histories
         {
@@ -360,6 +384,8 @@ impl NeighborList {
                 partner_id: SharedMut::new(&mut self.partner_id),
                 history: SharedMut::new(&mut self.history),
                 statics: SharedMut::new(&mut self.statics),
+                cut_sq: SharedMut::new(&mut self.cut_sq),
+                ghost: SharedMut::new(&mut self.ghost),
             };
             let old = OldRows {
                 start: &self.old_pair_start,
@@ -413,6 +439,9 @@ struct Grid<'a> {
     binned: &'a Binned,
 }
 
+/// Entries past the last slot in the [`Binned`] arrays.
+const BIN_PAD: usize = 3;
+
 /// Shifted positions and radii of all slots in cell order (structure of arrays, so the
 /// candidate test vectorises).
 #[derive(Default, Debug)]
@@ -421,17 +450,6 @@ struct Binned {
     y: Vec<f64>,
     z: Vec<f64>,
     r: Vec<f64>,
-}
-
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// [`full_rows_chunk`] compiled for AVX2 (same results: Rust never contracts `a * b + c`
@@ -445,7 +463,7 @@ unsafe fn full_rows_chunk_avx2(
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
 ) {
-    full_rows_chunk(p, grid, skin, range, buf)
+    full_rows_chunk(p, grid, skin, range, buf, true)
 }
 
 struct RowsOut<'a> {
@@ -456,6 +474,8 @@ struct RowsOut<'a> {
     partner_id: SharedMut<'a, u64>,
     history: SharedMut<'a, Vec3>,
     statics: SharedMut<'a, PairStatic>,
+    cut_sq: SharedMut<'a, f64>,
+    ghost: SharedMut<'a, bool>,
 }
 
 struct OldRows<'a> {
@@ -481,6 +501,7 @@ fn full_rows_chunk(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
+    avx2: bool,
 ) {
     let dims = grid.dims;
     let b = grid.binned;
@@ -505,8 +526,15 @@ fn full_rows_chunk(
                     grid.cell_start[c0] as usize,
                     grid.cell_start[c1 + 1] as usize,
                 );
-                if buf.hits.len() < hits + (s1 - s0) {
+                // (four spare entries for the vector scan's compress-stores)
+                if buf.hits.len() < hits + (s1 - s0) + 4 {
                     buf.hits.resize(hits + (s1 - s0) + 64, 0);
+                }
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: AVX2 checked by the caller; room for the hits reserved above.
+                    hits = unsafe { scan_avx2(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
+                    continue;
                 }
                 let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
                 for k in 0..bx.len() {
@@ -515,7 +543,7 @@ fn full_rows_chunk(
                     // tiny margin keeps every pair the exact separation would accept.
                     let (dx, dy, dz) = (xi[0] - bx[k], xi[1] - by[k], xi[2] - bz[k]);
                     let cut = (ri + br[k]) + skin;
-                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * (1.0 + 1e-12);
+                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN;
                     buf.hits[hits] = (s0 + k) as u32;
                     hits += hit as usize;
                 }
@@ -531,6 +559,66 @@ fn full_rows_chunk(
         buf.entries[start..].sort_unstable_by_key(|e| e.0);
         buf.counts.push((buf.entries.len() - start) as u32);
     }
+}
+
+/// The squared cut-off's relative margin of the candidate test.
+const CUT_MARGIN: f64 = 1.0 + 1e-12;
+
+/// The candidate test of [`full_rows_chunk`] over binned slots `s0..s1`, four at a time
+/// in AVX2 lanes (the same operations, so the same bits), the indices of the hits
+/// compress-stored to `hits[n..]`. Returns the new hit count. Reads up to three entries
+/// past `s1` (the binned arrays are padded), whose lanes are masked off.
+///
+/// # Safety
+/// AVX2; `hits` must have room for `n + (s1 - s0) + 4` entries; `s1 <= ` the number of
+/// binned slots.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn scan_avx2(
+    xi: Vec3,
+    ri: f64,
+    skin: f64,
+    b: &Binned,
+    s0: usize,
+    s1: usize,
+    hits: &mut [u32],
+    mut n: usize,
+) -> usize {
+    use std::arch::x86_64::*;
+    debug_assert!(hits.len() >= n + (s1 - s0) + 4 && b.x.len() >= s1 + BIN_PAD);
+    let (x, y, z) = (
+        _mm256_set1_pd(xi[0]),
+        _mm256_set1_pd(xi[1]),
+        _mm256_set1_pd(xi[2]),
+    );
+    let (r, sk, margin) = (
+        _mm256_set1_pd(ri),
+        _mm256_set1_pd(skin),
+        _mm256_set1_pd(CUT_MARGIN),
+    );
+    let lanes = _mm_setr_epi32(0, 1, 2, 3);
+    let mut k = s0;
+    while k < s1 {
+        let dx = _mm256_sub_pd(x, _mm256_loadu_pd(b.x.as_ptr().add(k)));
+        let dy = _mm256_sub_pd(y, _mm256_loadu_pd(b.y.as_ptr().add(k)));
+        let dz = _mm256_sub_pd(z, _mm256_loadu_pd(b.z.as_ptr().add(k)));
+        let cut = _mm256_add_pd(_mm256_add_pd(r, _mm256_loadu_pd(b.r.as_ptr().add(k))), sk);
+        let d2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
+        let hit = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(_mm256_mul_pd(cut, cut), margin));
+        let mut bits = _mm256_movemask_pd(hit) as usize;
+        if s1 - k < 4 {
+            bits &= (1 << (s1 - k)) - 1;
+        }
+        let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), lanes);
+        n += crate::simd::compress_store_u32(hits.as_mut_ptr().add(n), idx, bits);
+        k += 4;
+    }
+    n
 }
 
 /// Copies a chunk's rows into the CSR arrays and fills its pairs, taking each pair's
@@ -565,7 +653,11 @@ unsafe fn place_rows_chunk(
         out.partner_id.range(ps, pe),
         out.history.range(ps, pe),
     );
-    let statics = out.statics.range(ps, pe);
+    let (statics, cut_sq, ghost) = (
+        out.statics.range(ps, pe),
+        out.cut_sq.range(ps, pe),
+        out.ghost.range(ps, pe),
+    );
     for (k, &(id, slot)) in buf.entries.iter().enumerate() {
         fid[k] = id;
         fslot[k] = slot;
@@ -596,6 +688,8 @@ unsafe fn place_rows_chunk(
                 ZERO
             };
             let j = fslot[k] as usize;
+            let (radi, radj) = (p.radius[i], p.radius[j]);
+            let is_ghost = i >= p.n_local || j >= p.n_local;
             statics[q] = PairStatic {
                 meff: crate::contact::effective_mass(
                     p.mass[i],
@@ -603,11 +697,14 @@ unsafe fn place_rows_chunk(
                     p.frozen[i],
                     p.frozen[j],
                 ),
-                radi: p.radius[i],
-                radj: p.radius[j],
+                radi,
+                radj,
                 law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
-                ghost: i >= p.n_local || j >= p.n_local,
+                ghost: is_ghost,
             };
+            let radsum = radi + radj;
+            cut_sq[q] = radsum * radsum;
+            ghost[q] = is_ghost;
         }
     }
 }

@@ -16,9 +16,10 @@
 //!
 //! Velocity-dependent forces therefore see half-step velocities, as in LAMMPS.
 
-use crate::contact::{ContactGeometry, ContactModel, ContactParams};
+use crate::contact::ContactParams;
 use crate::domain::Domain;
-use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, PairStatic, CHUNK};
+use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
+use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, Touching};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::timers::{Phase, Timers};
@@ -190,7 +191,7 @@ pub struct Simulation {
     order: Vec<u32>,
     scratch: PermuteScratch,
     chunk_stats: Vec<StepStats>,
-    chunk_touching: Vec<Vec<u32>>,
+    chunk_touching: Vec<Touching>,
     kick: Vec<Kick>,
 }
 
@@ -372,7 +373,10 @@ impl Simulation {
                 cause: "non-finite position, velocity or force".into(),
             });
         }
-        if !(self.stats.max_overlap_fraction <= self.config.max_overlap_fraction) {
+        // written so that a NaN overlap counts as a blow-up
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let too_deep = !(self.stats.max_overlap_fraction <= self.config.max_overlap_fraction);
+        if too_deep {
             let (a, b) = self.stats.max_overlap_ids;
             let ids = if b == u64::MAX { vec![a] } else { vec![a, b] };
             return Some(BlowUp {
@@ -497,7 +501,10 @@ impl Simulation {
             p.push(&q);
         }
         let cutoff = 2.0 * self.r_max + self.config.skin;
-        if self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0 {
+        #[allow(clippy::manual_is_multiple_of)] // u64::is_multiple_of is newer than rust-version
+        let sort_now =
+            self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0;
+        if sort_now {
             self.neighbor.spatial_order(p, cutoff, &mut self.order);
             p.permute(&self.order, &mut self.scratch);
         }
@@ -549,7 +556,7 @@ impl Simulation {
         let nchunks = n.div_ceil(CHUNK);
         self.chunk_stats.resize(nchunks, StepStats::default());
         if self.chunk_touching.len() < nchunks {
-            self.chunk_touching.resize_with(nchunks, Vec::new);
+            self.chunk_touching.resize_with(nchunks, Touching::default);
         }
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
@@ -562,8 +569,12 @@ impl Simulation {
                 partner_id: &nl.partner_id,
                 statics: &nl.statics,
                 partner_pos: &nl.partner_pos,
+                owner: &nl.owner,
+                cut_sq: &nl.cut_sq,
+                ghost: &nl.ghost,
             };
             let history = SharedMut::new(&mut nl.history);
+            let live = SharedMut::new(&mut nl.pair_live);
             let lower = SharedMut::new(&mut nl.lower_force);
             let state = KernelView {
                 x: &p.x,
@@ -586,10 +597,11 @@ impl Simulation {
                     );
                     // SAFETY: the pairs of a chunk's rows belong to that chunk only, and every
                     // pair writes its own entry of `lower` (partner positions are distinct).
-                    let hist = unsafe { history.range(ps, pe) };
+                    let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
                     *st = unsafe {
                         pair_rows_chunk(
-                            &state, table, &rows, first, hist, &lower, fc, tc, touching, update, dt,
+                            &state, table, &rows, first, hist, live, &lower, fc, tc, touching,
+                            update, dt,
                         )
                     };
                 });
@@ -702,7 +714,7 @@ impl Simulation {
 
 /// Keeps the larger overlap (ties: the smaller ids; NaN counts as infinite).
 #[inline]
-fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
+pub(crate) fn worse_overlap(s: &mut StepStats, frac: f64, ids: (u64, u64)) {
     let frac = if frac.is_nan() { f64::INFINITY } else { frac };
     if frac > s.max_overlap_fraction
         || (frac == s.max_overlap_fraction && frac > 0.0 && ids < s.max_overlap_ids)
@@ -737,6 +749,11 @@ fn initial_integrate_chunk(
     v: &mut [Vec3],
     w: &mut [Vec3],
 ) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w) };
+    }
     let mut moved: f64 = 0.0;
     for k in 0..x.len() {
         if frozen[k] {
@@ -756,6 +773,71 @@ fn initial_integrate_chunk(
     moved
 }
 
+/// [`initial_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
+/// (lane-wise the same operations; `|d|^2` summed in scalar order).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn initial_integrate_avx2(
+    dt: f64,
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    xb: &[Vec3],
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> f64 {
+    use crate::simd::{load3, store3};
+    use std::arch::x86_64::*;
+    let n = x.len();
+    let (kick, frozen, f, t, xb, v, w) = (
+        &kick[..n],
+        &frozen[..n],
+        &f[..n],
+        &t[..n],
+        &xb[..n],
+        &mut v[..n],
+        &mut w[..n],
+    );
+    let dtv = _mm256_set1_pd(dt);
+    let mut moved: f64 = 0.0;
+    for k in 0..n {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (
+            _mm256_set1_pd(kick[k].linear),
+            _mm256_set1_pd(kick[k].angular),
+        );
+        let vk = _mm256_add_pd(
+            load3(v[k].as_ptr()),
+            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
+        );
+        let xk = _mm256_add_pd(load3(x[k].as_ptr()), _mm256_mul_pd(dtv, vk));
+        let wk = _mm256_add_pd(
+            load3(w[k].as_ptr()),
+            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
+        );
+        store3(v[k].as_mut_ptr(), vk);
+        store3(x[k].as_mut_ptr(), xk);
+        store3(w[k].as_mut_ptr(), wk);
+        let d = _mm256_sub_pd(xk, load3(xb[k].as_ptr()));
+        let dd = _mm256_mul_pd(d, d);
+        let lo = _mm256_castpd256_pd128(dd);
+        let s = _mm_add_sd(
+            _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
+            _mm256_extractf128_pd::<1>(dd),
+        );
+        moved = moved.max(_mm_cvtsd_f64(s));
+    }
+    moved
+}
+
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
 /// with a non-finite state.
 #[inline(never)]
@@ -770,6 +852,11 @@ fn final_integrate_chunk(
     v: &mut [Vec3],
     w: &mut [Vec3],
 ) -> Option<u64> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { final_integrate_avx2(kick, frozen, f, t, x, id, v, w) };
+    }
     let mut bad: Option<u64> = None;
     for k in 0..v.len() {
         if frozen[k] {
@@ -791,138 +878,66 @@ fn final_integrate_chunk(
     bad
 }
 
-/// The pair lists the kernel reads.
-struct Rows<'a> {
-    pair_start: &'a [u32],
-    partner: &'a [u32],
-    partner_id: &'a [u64],
-    statics: &'a [PairStatic],
-    partner_pos: &'a [u32],
-}
-
-/// The particle state the kernel reads.
-struct KernelView<'a> {
-    x: &'a [Vec3],
-    v: &'a [Vec3],
-    omega: &'a [Vec3],
-    shift: &'a [Vec3],
-    id: &'a [u64],
-}
-
-/// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
-/// owner, the force and torque of its higher-id partners summed in id order into `fc`,
-/// `tc`, and every pair's `(F, t)` written to `lower` for its partner. Returns the chunk's
-/// contact count and largest overlap.
+/// [`final_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
+/// (lane-wise the same operations; the finiteness sum stays scalar, in its order).
 ///
 /// # Safety
-/// `lower` entries of this chunk's pairs must not be written by any concurrent call.
-#[inline(never)]
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn pair_rows_chunk(
-    p: &KernelView,
-    table: &ContactTable,
-    rows: &Rows,
-    first: usize,
-    hist: &mut [Vec3],
-    lower: &SharedMut<PairForce>,
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
-    touching: &mut Vec<u32>,
-    update: bool,
-    dt: f64,
-) -> StepStats {
-    let mut st = StepStats {
-        max_overlap_ids: (u64::MAX, u64::MAX),
-        ..Default::default()
-    };
-    let mut worst_overlap = 0.0f64;
-    let p0 = rows.pair_start[first] as usize;
-    let p1 = rows.pair_start[first + fc.len()] as usize;
-    // Pass 1, branch-free: which pairs touch. Pairs apart get zero history and force
-    // (LAMMPS resets the shear history of a pair that stops touching).
-    touching.clear();
-    touching.resize(p1 - p0 + 1, 0);
-    let mut n_touch = 0usize;
-    for k in 0..fc.len() {
-        let i = first + k;
-        fc[k] = ZERO;
-        tc[k] = ZERO;
-        for q in rows.pair_start[i] as usize..rows.pair_start[i + 1] as usize {
-            let ps = &rows.statics[q];
-            let dx = pair_separation(p, i, rows.partner[q] as usize, ps.ghost);
-            let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-            let radsum = ps.radi + ps.radj;
-            touching[n_touch] = q as u32;
-            let hit = rsq < radsum * radsum;
-            n_touch += hit as usize;
-            if !hit {
-                hist[q - p0] = ZERO;
-                *lower.get_mut(rows.partner_pos[q] as usize) = PairForce::default();
-            }
+unsafe fn final_integrate_avx2(
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    x: &[Vec3],
+    id: &[u64],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+) -> Option<u64> {
+    use crate::simd::{load3, store3};
+    use std::arch::x86_64::*;
+    let n = v.len();
+    let (kick, frozen, f, t, x, id, w) = (
+        &kick[..n],
+        &frozen[..n],
+        &f[..n],
+        &t[..n],
+        &x[..n],
+        &id[..n],
+        &mut w[..n],
+    );
+    let mut bad: Option<u64> = None;
+    for k in 0..n {
+        if frozen[k] {
+            continue;
         }
-    }
-    // Pass 2: the contact law for the touching pairs, in row order.
-    let mut k = 0usize;
-    for &q in &touching[..n_touch] {
-        let q = q as usize;
-        while rows.pair_start[first + k + 1] as usize <= q {
-            k += 1;
-        }
-        let i = first + k;
-        let j = rows.partner[q] as usize;
-        let ps = &rows.statics[q];
-        // the owner has the lower id: this is the canonical separation
-        let dx = pair_separation(p, i, j, ps.ghost);
-        let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let (radi, radj) = (ps.radi, ps.radj);
-        let radsum = radi + radj;
-        let g = ContactGeometry::pair(
-            dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,
+        let (dtfm, dtirotate) = (
+            _mm256_set1_pd(kick[k].linear),
+            _mm256_set1_pd(kick[k].angular),
         );
-        let params = &table.params[ps.law as usize];
-        let polyhertz = match params.model {
-            // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
-            ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),
-            _ => 1.0,
-        };
-        let (f, t) = params.force(&g, polyhertz, &mut hist[q - p0], update, dt);
-        fc[k] = [fc[k][0] + f[0], fc[k][1] + f[1], fc[k][2] + f[2]];
-        tc[k] = [
-            tc[k][0] - radi * t[0],
-            tc[k][1] - radi * t[1],
-            tc[k][2] - radi * t[2],
-        ];
-        *lower.get_mut(rows.partner_pos[q] as usize) = PairForce {
-            force: f,
-            torque: t,
-        };
-        // overlap relative to the smaller diameter, tracked without a division per contact
-        if g.overlap > worst_overlap * 2.0 * radi.min(radj) || g.overlap.is_nan() {
-            let frac = g.overlap / (2.0 * radi.min(radj));
-            worst_overlap = worst_overlap.max(frac);
-            worse_overlap(&mut st, frac, (p.id[i], rows.partner_id[q]));
+        store3(
+            v[k].as_mut_ptr(),
+            _mm256_add_pd(
+                load3(v[k].as_ptr()),
+                _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
+            ),
+        );
+        store3(
+            w[k].as_mut_ptr(),
+            _mm256_add_pd(
+                load3(w[k].as_ptr()),
+                _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
+            ),
+        );
+        let s =
+            x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
+        if !s.is_finite() {
+            bad = min_id(bad, Some(id[k]));
         }
     }
-    st.contacts = n_touch;
-    st
-}
-
-/// The canonical separation of a pair whose owner `i` has the lower id:
-/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals.
-#[inline(always)]
-fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
-    let (xi, xj) = (p.x[i], p.x[j]);
-    let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
-    if ghost {
-        let (si, sj) = (p.shift[i], p.shift[j]);
-        [
-            dx[0] - (sj[0] - si[0]),
-            dx[1] - (sj[1] - si[1]),
-            dx[2] - (sj[2] - si[2]),
-        ]
-    } else {
-        dx
-    }
+    bad
 }
 
 /// Adds to each particle of a chunk what its lower-id partners wrote for it (`-F`,
@@ -937,6 +952,11 @@ fn gather_chunk(
     fc: &mut [Vec3],
     tc: &mut [Vec3],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { gather_chunk_avx2(first, full_start, pair_start, lower, radius, fc, tc) };
+    }
     for k in 0..fc.len() {
         let i = first + k;
         let (mut f, mut tq) = (fc[k], tc[k]);
@@ -955,6 +975,54 @@ fn gather_chunk(
         }
         fc[k] = f;
         tc[k] = tq;
+    }
+}
+
+/// [`gather_chunk`] in AVX2 lanes: a force entry is loaded as `(F, t_x)` and `(t_y, t_z)`
+/// and subtracted times `(1, 1, 1, R)` and `(R, R)` (multiplying by 1 is exact), so every
+/// component gets the same operations in the same order.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_chunk_avx2(
+    first: usize,
+    full_start: &[u32],
+    pair_start: &[u32],
+    lower: &[PairForce],
+    radius: &[f64],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+) {
+    use std::arch::x86_64::*;
+    let n = fc.len();
+    let (full_start, pair_start) = (
+        &full_start[first..first + n + 1],
+        &pair_start[first..first + n + 1],
+    );
+    let (radius, tc) = (&radius[first..first + n], &mut tc[..n]);
+    for k in 0..n {
+        let ri = radius[k];
+        let (s, e) = (
+            (full_start[k] - pair_start[k]) as usize,
+            (full_start[k + 1] - pair_start[k + 1]) as usize,
+        );
+        let (f, tq) = (fc[k], tc[k]);
+        // (f, tq_x) and (tq_y, tq_z)
+        let mut a = _mm256_setr_pd(f[0], f[1], f[2], tq[0]);
+        let mut b = _mm_setr_pd(tq[1], tq[2]);
+        let (ra, rb) = (_mm256_setr_pd(1.0, 1.0, 1.0, ri), _mm_set1_pd(ri));
+        for l in &lower[s..e] {
+            let p = l as *const PairForce as *const f64;
+            a = _mm256_sub_pd(a, _mm256_mul_pd(_mm256_loadu_pd(p), ra));
+            b = _mm_sub_pd(b, _mm_mul_pd(_mm_loadu_pd(p.add(4)), rb));
+        }
+        let mut o = [0.0f64; 6];
+        _mm256_storeu_pd(o.as_mut_ptr(), a);
+        _mm_storeu_pd(o.as_mut_ptr().add(4), b);
+        fc[k] = [o[0], o[1], o[2]];
+        tc[k] = [o[3], o[4], o[5]];
     }
 }
 
@@ -989,35 +1057,38 @@ fn body_forces_chunk(
         ..Default::default()
     };
     let mut bad = None;
-    for k in 0..fc.len() {
-        let i = first + k;
-        if p.frozen[i] {
+    // the chunk's slices, so that the loop indexes them without bounds checks
+    let n = fc.len();
+    let r = first..first + n;
+    let (frozen, mass, radius) = (
+        &p.frozen[r.clone()],
+        &p.mass[r.clone()],
+        &p.radius[r.clone()],
+    );
+    let (x, v, omega, id) = (
+        &p.x[r.clone()],
+        &p.v[r.clone()],
+        &p.omega[r.clone()],
+        &p.id[r],
+    );
+    let (tc, wh) = (&mut tc[..n], &mut wh[..n * nw]);
+    for k in 0..n {
+        if frozen[k] {
             fc[k] = ZERO;
             tc[k] = ZERO;
             continue;
         }
-        let (m, ri) = (p.mass[i], p.radius[i]);
+        let (m, ri) = (mass[k], radius[k]);
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-        for (w, wall) in walls.iter().enumerate() {
-            let ov = wall.apply(
-                p.x[i],
-                p.v[i],
-                p.omega[i],
-                ri,
-                m,
-                &mut wh[k * nw + w],
-                f,
-                tq,
-                update,
-                dt,
-            );
+        for (wall, h) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]) {
+            let ov = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt);
             if ov > 0.0 {
-                worse_overlap(&mut worst, ov / (2.0 * ri), (p.id[i], u64::MAX));
+                worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
             }
         }
         if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
-            bad = min_id(bad, Some(p.id[i]));
+            bad = min_id(bad, Some(id[k]));
         }
     }
     (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
