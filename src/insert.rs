@@ -72,7 +72,7 @@ pub fn step(
     let dt = sim.config.dt;
     let g = (sim.config.gravity.iter().map(|c| c * c).sum::<f64>()).sqrt();
     let every = interval(spec, dt, g);
-    if (st.active_steps - 1) % every != 0 {
+    if !(st.active_steps - 1).is_multiple_of(every) {
         return 0;
     }
     let kind = loaded.material(&spec.material);

@@ -773,7 +773,7 @@ mod tests {
         // the heap still grows by 5%: not steady
         let rs = state(
             (0..=200)
-                .map(|k| (k as u64, 0.01 * k as f64, 0.0098 * k as f64, 1000 + k / 4))
+                .map(|k| (k, 0.01 * k as f64, 0.0098 * k as f64, 1000 + k / 4))
                 .collect(),
         );
         assert!(steady(&stage(), &rs, 200, dt).is_none());

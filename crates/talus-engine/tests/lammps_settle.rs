@@ -10,11 +10,14 @@ mod common;
 use common::*;
 use talus_formats::lammps::LammpsData;
 
-fn run_c() -> (
+/// Deviations per dumped step; energies (ours, LAMMPS) per thermo step; mean heights.
+type Outcome = (
     Vec<(u64, Deviation)>,
     Vec<(u64, [f64; 2], [f64; 2])>,
     Vec<(u64, f64, f64)>,
-) {
+);
+
+fn run_c() -> Outcome {
     let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
     let mut sim = simulation(&data, &[1], [true, true, false], vec![floor()], true);
     let frames = frames("c_settle_rough_base", &["dump.snapshots.txt"]);
@@ -102,6 +105,7 @@ fn c_settling_bed_follows_lammps() {
     }
     for (step, d) in &devs {
         let t = tol(*step);
+        #[allow(clippy::needless_range_loop)]
         for q in 0..5 {
             assert!(
                 d.abs[q] <= t[q],
