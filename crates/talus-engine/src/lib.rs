@@ -11,7 +11,9 @@
 
 #![warn(missing_docs)]
 
+pub mod comm;
 pub mod contact;
+pub mod decomp;
 pub mod domain;
 pub mod neighbor;
 mod pair_kernel;
@@ -24,7 +26,9 @@ pub mod timers;
 pub mod vec3;
 pub mod wall;
 
+pub use comm::{Comm, CommRef, Serial};
 pub use contact::{ContactModel, ContactParams};
+pub use decomp::Decomposition;
 pub use domain::{Domain, OutflowRegion};
 pub use particles::{ParticleInit, Particles};
 pub use query::Contact;

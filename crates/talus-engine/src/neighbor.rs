@@ -28,6 +28,7 @@
 use crate::particles::{Particles, NONE};
 use crate::shared::SharedMut;
 use crate::vec3::{Vec3, ZERO};
+use std::collections::HashMap;
 use rayon::prelude::*;
 
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
@@ -121,6 +122,14 @@ pub struct NeighborList {
     old_pair_start: Vec<u32>,
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
+    /// Old rows of ghosts from other processes, by owner id.
+    old_ghost_rows: HashMap<u64, u32>,
+    /// Owner id of every old row.
+    pub(crate) old_owner_id: Vec<u64>,
+    /// Histories handed over for the next build, by owner id: `(partner id, history)`
+    /// sorted by partner (particles that migrated here, rows of particles that left,
+    /// checkpoint rows of owners on other processes).
+    pub extra_history: HashMap<u64, Vec<(u64, Vec3)>>,
     /// Number of builds so far.
     pub builds: u64,
     /// Seconds spent in the parts of [`NeighborList::build`]: binning, row search,
@@ -171,10 +180,29 @@ impl NeighborList {
         std::mem::swap(&mut self.old_partner_id, &mut self.partner_id);
         self.old_history.clear();
         self.old_history.extend_from_slice(&self.history);
+        self.old_ghost_rows.clear();
+        let rows = self.old_pair_start.len().saturating_sub(1);
+        self.old_owner_id.clear();
+        self.old_owner_id.extend_from_slice(&particles.id[..rows.min(particles.n_slots())]);
+        for g in particles.n_local..rows.min(particles.n_slots()) {
+            if particles.copy_from[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
+                self.old_ghost_rows.insert(particles.id[g], g as u32);
+            }
+        }
         let rows = self.old_pair_start.len().saturating_sub(1);
         for (i, r) in particles.prev_row.iter_mut().enumerate() {
             *r = if i < rows { i as u32 } else { NONE };
         }
+    }
+
+    /// `(partner id, history)` of old row `row`.
+    pub(crate) fn old_row(&self, row: usize) -> impl Iterator<Item = (u64, Vec3)> + '_ {
+        let (s, e) = if row + 1 < self.old_pair_start.len() {
+            (self.old_pair_start[row] as usize, self.old_pair_start[row + 1] as usize)
+        } else {
+            (0, 0)
+        };
+        (s..e).map(move |k| (self.old_partner_id[k], self.old_history[k]))
     }
 
     /// Installs histories given as rows of `(partner id, history)` per local (checkpoint
@@ -194,6 +222,9 @@ impl NeighborList {
         for (i, r) in particles.prev_row.iter_mut().enumerate() {
             *r = if i < rows.len() { i as u32 } else { NONE };
         }
+        self.old_owner_id.clear();
+        self.old_owner_id.extend_from_slice(&particles.id[..rows.len().min(particles.n_local)]);
+        self.old_ghost_rows.clear();
     }
 
     /// The nonzero histories of the current pairs, as rows per local (for checkpoints).
@@ -311,7 +342,8 @@ impl NeighborList {
         let mut times = self.build_seconds;
         self.bin(p, cutoff);
         lap(0, &mut times);
-        let n = p.n_local;
+        // rows for every slot (see full_rows_chunk for who owns what)
+        let n = p.n_slots();
         let nchunks = n.div_ceil(CHUNK);
         if self.chunk_rows.len() < nchunks {
             self.chunk_rows.resize_with(nchunks, ChunkRows::default);
@@ -369,7 +401,11 @@ impl NeighborList {
         self.cut_sq.resize(total_pairs, 0.0);
         self.ghost.resize(total_pairs, false);
         self.partner_pos.resize(total_pairs, 0);
-        self.lower_force.resize(total_pairs, PairForce::default());
+        // one entry per lower partner of a local; pairs whose partner lives on another
+        // process write to a sink of their own after those (nobody reads it here)
+        let total_lower = total - total_pairs;
+        let remote = p.copy_from[p.n_local..].contains(&NONE);
+        self.lower_force.resize(total_lower + if remote { total_pairs } else { 0 }, PairForce::default());
         // histories carried and force entries of the old layout: anything may be nonzero
         self.pair_live.clear();
         self.pair_live.resize(total_pairs, true);
@@ -391,6 +427,8 @@ impl NeighborList {
                 start: &self.old_pair_start,
                 id: &self.old_partner_id,
                 history: &self.old_history,
+                ghost_rows: &self.old_ghost_rows,
+                extra: &self.extra_history,
             };
             let (full_start, pair_start) = (&self.full_start, &self.pair_start);
             self.chunk_rows[..nchunks]
@@ -413,6 +451,7 @@ impl NeighborList {
                 full_id: &self.full_id,
                 pair_start: &self.pair_start,
                 partner: &self.partner,
+                sink_base: total_lower,
             };
             (0..nchunks).into_par_iter().for_each(|c| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
@@ -426,6 +465,7 @@ impl NeighborList {
             });
         }
         lap(4, &mut times);
+        self.extra_history.clear();
         self.build_seconds = times;
         self.builds += 1;
     }
@@ -482,6 +522,8 @@ struct OldRows<'a> {
     start: &'a [u32],
     id: &'a [u64],
     history: &'a [Vec3],
+    ghost_rows: &'a HashMap<u64, u32>,
+    extra: &'a HashMap<u64, Vec<(u64, Vec3)>>,
 }
 
 struct Lists<'a> {
@@ -489,6 +531,7 @@ struct Lists<'a> {
     full_id: &'a [u64],
     pair_start: &'a [u32],
     partner: &'a [u32],
+    sink_base: usize,
 }
 
 /// The full rows of the locals in `range`: every slot within `R_i + R_j + skin`, by id.
@@ -509,6 +552,13 @@ fn full_rows_chunk(
     buf.counts.clear();
     for i in range {
         let start = buf.entries.len();
+        // images of locals own nothing (their source does); a ghost from another process
+        // owns its pairs with higher-id locals (computed here too, with the same bits)
+        let remote_owner = i >= p.n_local;
+        if remote_owner && p.source[i] != NONE {
+            buf.counts.push(0);
+            continue;
+        }
         let cell = grid.cell_of[i] as usize;
         let cx = cell % dims[0];
         let cy = (cell / dims[0]) % dims[1];
@@ -552,7 +602,7 @@ fn full_rows_chunk(
         for &k in &buf.hits[..hits] {
             let j = grid.cell_slots[k as usize] as usize;
             let idj = p.id[j];
-            if idj != idi && !(fi && p.frozen[j]) {
+            if idj != idi && !(fi && p.frozen[j]) && (!remote_owner || (j < p.n_local && idj > idi)) {
                 buf.entries.push((idj, j as u32));
             }
         }
@@ -666,7 +716,15 @@ unsafe fn place_rows_chunk(
         let re = full_start[i + 1] as usize - fs;
         let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
         let tail = re - (qe - qs);
-        let prev = p.prev_row[i];
+        // where this owner's histories are: its row of the previous build (a local that
+        // stayed, or a ghost owner seen before), and rows handed over (migrants, restores)
+        let prev = if i < p.n_local {
+            p.prev_row[i]
+        } else if qe > qs {
+            old.ghost_rows.get(&p.id[i]).copied().unwrap_or(NONE)
+        } else {
+            NONE
+        };
         let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
             (
                 old.start[prev as usize] as usize,
@@ -675,6 +733,12 @@ unsafe fn place_rows_chunk(
         } else {
             (0, 0)
         };
+        let extra: &[(u64, Vec3)] = if qe > qs && !old.extra.is_empty() {
+            old.extra.get(&p.id[i]).map_or(&[], |v| v.as_slice())
+        } else {
+            &[]
+        };
+        let mut xs = 0usize;
         for (q, k) in (qs..qe).zip(tail..re) {
             own[q] = i as u32;
             par[q] = fslot[k];
@@ -682,8 +746,13 @@ unsafe fn place_rows_chunk(
             while os < oe && old.id[os] < fid[k] {
                 os += 1;
             }
+            while xs < extra.len() && extra[xs].0 < fid[k] {
+                xs += 1;
+            }
             hist[q] = if os < oe && old.id[os] == fid[k] {
                 old.history[os]
+            } else if xs < extra.len() && extra[xs].0 == fid[k] {
+                extra[xs].1
             } else {
                 ZERO
             };
@@ -718,7 +787,13 @@ fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, ou
         let idi = p.id[i];
         for q in l.pair_start[i] as usize..l.pair_start[i + 1] as usize {
             // the partner's local copy (a ghost's source)
-            let j = p.source[l.partner[q] as usize] as usize;
+            let j = p.source[l.partner[q] as usize];
+            if j == NONE {
+                // the partner lives on another process, which computes this pair too
+                out[q - ps] = (l.sink_base + q) as u32;
+                continue;
+            }
+            let j = j as usize;
             let (rs, re) = (l.full_start[j] as usize, l.full_start[j + 1] as usize);
             let lower = (re - rs) - (l.pair_start[j + 1] - l.pair_start[j]) as usize;
             let pos = l.full_id[rs..rs + lower]
@@ -729,7 +804,8 @@ fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, ou
     }
 }
 
-/// Builds the periodic ghosts of the locals: every particle within `halo` of a periodic
+/// Adds the periodic ghosts of the slots present (locals and ghosts from other
+/// processes; clear the ghosts first): every particle within `halo` of a periodic
 /// face is copied to the other side, axis after axis (so edges and corners get their
 /// images too, from the ghosts of the earlier axes).
 pub fn build_periodic_ghosts(
@@ -739,7 +815,6 @@ pub fn build_periodic_ghosts(
     periodic: [bool; 3],
     halo: f64,
 ) {
-    p.clear_ghosts();
     for a in 0..3 {
         if !periodic[a] {
             continue;

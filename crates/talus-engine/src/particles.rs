@@ -76,6 +76,12 @@ pub struct Particles {
     /// [`NONE`] when it belongs to another process. For a local: its own slot.
     #[serde(skip)]
     pub source: Vec<u32>,
+    /// For a ghost: the slot its position and velocity are copied from at every step
+    /// (its parent: the local source, or the ghost it is an image of), or [`NONE`] for a
+    /// ghost received from another process (updated by the exchange). Parents always sit
+    /// in lower slots.
+    #[serde(skip)]
+    pub copy_from: Vec<u32>,
     /// Wall contact history, `n_walls` entries per local particle.
     pub wall_history: Vec<Vec3>,
     /// Number of walls (stride of `wall_history`).
@@ -133,6 +139,7 @@ impl Particles {
         self.frozen.truncate(n);
         self.shift.truncate(n);
         self.source.truncate(n);
+        self.copy_from.truncate(n);
     }
 
     /// Appends a local particle. Ghosts must have been cleared. Returns its slot.
@@ -151,6 +158,7 @@ impl Particles {
         self.frozen.push(p.frozen);
         self.shift.push(ZERO);
         self.source.push(slot as u32);
+        self.copy_from.push(slot as u32);
         self.wall_history
             .extend(std::iter::repeat_n(ZERO, self.n_walls));
         self.x_at_build.push(p.x);
@@ -254,6 +262,10 @@ impl Particles {
         self.wall_history.truncate(dst * w);
         self.shift.truncate(dst);
         self.source.truncate(dst);
+        self.copy_from.truncate(dst);
+        for (s, c) in self.copy_from.iter_mut().enumerate() {
+            *c = s as u32;
+        }
         for (s, src) in self.source.iter_mut().enumerate() {
             *src = s as u32;
         }
@@ -312,6 +324,24 @@ impl Particles {
         self.frozen.push(self.frozen[src]);
         self.shift.push(shift);
         self.source.push(self.source[src]);
+        self.copy_from.push(src as u32);
+    }
+
+    /// Appends a ghost received from another process (no local source).
+    pub fn push_remote_ghost(&mut self, q: &ParticleInit) {
+        self.id.push(q.id);
+        self.kind.push(q.kind);
+        self.radius.push(q.radius);
+        self.mass.push(q.mass);
+        self.x.push(q.x);
+        self.v.push(q.v);
+        self.omega.push(q.omega);
+        self.force.push(ZERO);
+        self.torque.push(ZERO);
+        self.frozen.push(q.frozen);
+        self.shift.push(ZERO);
+        self.source.push(NONE);
+        self.copy_from.push(NONE);
     }
 
     /// Copies position, velocity and spin of every ghost from its local source (the
@@ -319,7 +349,11 @@ impl Particles {
     pub fn update_ghosts(&mut self) {
         let n = self.n_local;
         for g in n..self.n_slots() {
-            let s = self.source[g] as usize;
+            let s = self.copy_from[g];
+            if s == NONE {
+                continue;
+            }
+            let s = s as usize;
             self.x[g] = self.x[s];
             self.v[g] = self.v[s];
             self.omega[g] = self.omega[s];
@@ -340,6 +374,7 @@ impl Particles {
         self.frozen.reserve(extra);
         self.shift.reserve(extra);
         self.source.reserve(extra);
+        self.copy_from.reserve(extra);
     }
 
     /// Restores the transient fields (`shift`, `source`, `x_at_build`, `prev_row`,
@@ -348,6 +383,7 @@ impl Particles {
         let n = self.n_local;
         self.shift = vec![ZERO; n];
         self.source = (0..n as u32).collect();
+        self.copy_from = (0..n as u32).collect();
         self.x_at_build = self.x.clone();
         self.prev_row = vec![NONE; n];
         self.index_of.clear();

@@ -18,6 +18,7 @@
 
 use crate::contact::ContactParams;
 use crate::domain::Domain;
+use crate::decomp::Decomposition;
 use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, Touching};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
@@ -192,6 +193,9 @@ pub struct Simulation {
     scratch: PermuteScratch,
     chunk_stats: Vec<StepStats>,
     chunk_touching: Vec<Touching>,
+    chunk_bounds: Vec<usize>,
+    /// The domain decomposition when the simulation runs on several processes.
+    pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
 }
 
@@ -227,6 +231,8 @@ impl Simulation {
             scratch: PermuteScratch::default(),
             chunk_stats: Vec::new(),
             chunk_touching: Vec::new(),
+            chunk_bounds: Vec::new(),
+            decomp: None,
             kick: Vec::new(),
         };
         sim.particles.reserve(particles.len());
@@ -553,7 +559,21 @@ impl Simulation {
         let dt = self.config.dt;
         let table = &self.config.contacts;
         let n = self.particles.n_local;
-        let nchunks = n.div_ceil(CHUNK);
+        // owner rows: the locals, and ghosts from other processes (rows of their pairs
+        // with higher-id locals); the images of locals own nothing
+        let n_rows = if self.neighbor.pair_start.len() > n + 1 && self.neighbor.pair_start[self.neighbor.pair_start.len() - 1] > self.neighbor.pair_start[n] {
+            self.neighbor.pair_start.len() - 1
+        } else {
+            n
+        };
+        // chunks of owner rows: the locals, then (after a chunk boundary at n) the ghost
+        // owners, whose contacts are counted by the process that owns them
+        self.chunk_bounds.clear();
+        self.chunk_bounds.extend((0..n).step_by(CHUNK));
+        let n_local_chunks = self.chunk_bounds.len();
+        self.chunk_bounds.extend((n..n_rows).step_by(CHUNK));
+        self.chunk_bounds.push(n_rows);
+        let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
         if self.chunk_touching.len() < nchunks {
             self.chunk_touching.resize_with(nchunks, Touching::default);
@@ -576,6 +596,8 @@ impl Simulation {
             let history = SharedMut::new(&mut nl.history);
             let live = SharedMut::new(&mut nl.pair_live);
             let lower = SharedMut::new(&mut nl.lower_force);
+            let force = SharedMut::new(&mut p.force[..n_rows]);
+            let torque = SharedMut::new(&mut p.torque[..n_rows]);
             let state = KernelView {
                 x: &p.x,
                 v: &p.v,
@@ -583,20 +605,18 @@ impl Simulation {
                 shift: &p.shift,
                 id: &p.id,
             };
-            p.force[..n]
-                .par_chunks_mut(CHUNK)
-                .zip(p.torque[..n].par_chunks_mut(CHUNK))
-                .zip(self.chunk_stats.par_iter_mut())
-                .zip(self.chunk_touching.par_iter_mut())
+            let bounds = &self.chunk_bounds;
+            self.chunk_stats[..nchunks]
+                .par_iter_mut()
+                .zip(self.chunk_touching[..nchunks].par_iter_mut())
                 .enumerate()
-                .for_each(|(c, (((fc, tc), st), touching))| {
-                    let first = c * CHUNK;
-                    let (ps, pe) = (
-                        rows.pair_start[first] as usize,
-                        rows.pair_start[first + fc.len()] as usize,
-                    );
-                    // SAFETY: the pairs of a chunk's rows belong to that chunk only, and every
-                    // pair writes its own entry of `lower` (partner positions are distinct).
+                .for_each(|(c, (st, touching))| {
+                    let (first, last) = (bounds[c], bounds[c + 1]);
+                    let (ps, pe) = (rows.pair_start[first] as usize, rows.pair_start[last] as usize);
+                    // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
+                    // rows belong to that chunk only, and every pair writes its own entry of
+                    // `lower` (partner positions are distinct).
+                    let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                     let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
                     *st = unsafe {
                         pair_rows_chunk(
@@ -610,8 +630,10 @@ impl Simulation {
             max_overlap_ids: (u64::MAX, u64::MAX),
             ..Default::default()
         };
-        for s in &self.chunk_stats {
-            stats.contacts += s.contacts;
+        for (c, s) in self.chunk_stats[..nchunks].iter().enumerate() {
+            if c < n_local_chunks {
+                stats.contacts += s.contacts;
+            }
             worse_overlap(&mut stats, s.max_overlap_fraction, s.max_overlap_ids);
         }
         let t1 = self.timers.lap(Phase::Pair, t0);

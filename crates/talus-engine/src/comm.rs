@@ -1,0 +1,155 @@
+//! What the engine needs from a message-passing layer, so that one simulation can run on
+//! several processes ("ranks") without the engine depending on MPI. [`Serial`] is the
+//! one-process implementation; the `talus-mpi` crate implements [`Comm`] over MPI.
+//!
+//! Every collective is called by every rank in the same order.
+
+use std::sync::Arc;
+
+/// Collective and point-to-point operations between the ranks of one simulation.
+pub trait Comm: Send + Sync {
+    /// This rank (0-based).
+    fn rank(&self) -> usize;
+    /// Number of ranks.
+    fn size(&self) -> usize;
+    /// Every rank's bytes, in rank order.
+    fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>>;
+    /// `out[r]` goes to rank `r`; returns what each rank sent to this one.
+    fn all_to_all(&self, out: &[Vec<u8>]) -> Vec<Vec<u8>>;
+    /// Point to point: sends each `(peer, data)` and fills each `(peer, buffer)` with what
+    /// that peer sent (the sizes are agreed beforehand).
+    fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]);
+    /// The largest `v` over all ranks.
+    fn max_f64(&self, v: f64) -> f64 {
+        self.all_gather(&v.to_le_bytes()).iter().map(|b| f64::from_le_bytes(b[..8].try_into().unwrap())).fold(f64::NEG_INFINITY, f64::max)
+    }
+    /// `true` when `v` holds on any rank.
+    fn any(&self, v: bool) -> bool {
+        self.all_gather(&[v as u8]).iter().any(|b| b[0] != 0)
+    }
+    /// Element-wise sum of `v` over all ranks, in place.
+    fn sum_u64s(&self, v: &mut [u64]) {
+        let mut bytes = Vec::with_capacity(8 * v.len());
+        for x in v.iter() {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+        let all = self.all_gather(&bytes);
+        for (k, x) in v.iter_mut().enumerate() {
+            *x = all.iter().map(|b| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap())).sum();
+        }
+    }
+    /// Waits for every rank.
+    fn barrier(&self) {
+        let _ = self.all_gather(&[]);
+    }
+}
+
+/// One process.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Serial;
+
+impl Comm for Serial {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>> {
+        vec![mine.to_vec()]
+    }
+    fn all_to_all(&self, out: &[Vec<u8>]) -> Vec<Vec<u8>> {
+        out.to_vec()
+    }
+    fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
+        assert!(sends.is_empty() && recvs.is_empty(), "a single rank has no peers");
+    }
+    fn max_f64(&self, v: f64) -> f64 {
+        v
+    }
+    fn any(&self, v: bool) -> bool {
+        v
+    }
+    fn sum_u64s(&self, _v: &mut [u64]) {}
+    fn barrier(&self) {}
+}
+
+/// A shared handle on a [`Comm`].
+pub type CommRef = Arc<dyn Comm>;
+
+/// The serial handle.
+pub fn serial() -> CommRef {
+    Arc::new(Serial)
+}
+
+/// Little-endian byte writer for messages.
+#[derive(Default, Debug)]
+pub struct Writer(pub Vec<u8>);
+
+impl Writer {
+    /// Appends a u64.
+    pub fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    /// Appends a u32.
+    pub fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    /// Appends an f64.
+    pub fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    /// Appends three f64.
+    pub fn vec3(&mut self, v: [f64; 3]) {
+        for c in v {
+            self.f64(c);
+        }
+    }
+    /// Appends a bool.
+    pub fn bool(&mut self, v: bool) {
+        self.0.push(v as u8);
+    }
+}
+
+/// Little-endian byte reader for messages.
+#[derive(Debug)]
+pub struct Reader<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    /// Reads `b` from the start.
+    pub fn new(b: &'a [u8]) -> Self {
+        Reader { b, at: 0 }
+    }
+    /// `true` when everything was read.
+    pub fn done(&self) -> bool {
+        self.at >= self.b.len()
+    }
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let s: [u8; N] = self.b[self.at..self.at + N].try_into().expect("message ends early");
+        self.at += N;
+        s
+    }
+    /// Reads a u64.
+    pub fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    /// Reads a u32.
+    pub fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    /// Reads an f64.
+    pub fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take())
+    }
+    /// Reads three f64.
+    pub fn vec3(&mut self) -> [f64; 3] {
+        [self.f64(), self.f64(), self.f64()]
+    }
+    /// Reads a bool.
+    pub fn bool(&mut self) -> bool {
+        self.take::<1>()[0] != 0
+    }
+}
