@@ -21,7 +21,10 @@ pub trait Comm: Send + Sync {
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]);
     /// The largest `v` over all ranks.
     fn max_f64(&self, v: f64) -> f64 {
-        self.all_gather(&v.to_le_bytes()).iter().map(|b| f64::from_le_bytes(b[..8].try_into().unwrap())).fold(f64::NEG_INFINITY, f64::max)
+        self.all_gather(&v.to_le_bytes())
+            .iter()
+            .map(|b| f64::from_le_bytes(b[..8].try_into().unwrap()))
+            .fold(f64::NEG_INFINITY, f64::max)
     }
     /// `true` when `v` holds on any rank.
     fn any(&self, v: bool) -> bool {
@@ -35,7 +38,10 @@ pub trait Comm: Send + Sync {
         }
         let all = self.all_gather(&bytes);
         for (k, x) in v.iter_mut().enumerate() {
-            *x = all.iter().map(|b| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap())).sum();
+            *x = all
+                .iter()
+                .map(|b| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap()))
+                .sum();
         }
     }
     /// Waits for every rank.
@@ -62,7 +68,10 @@ impl Comm for Serial {
         out.to_vec()
     }
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
-        assert!(sends.is_empty() && recvs.is_empty(), "a single rank has no peers");
+        assert!(
+            sends.is_empty() && recvs.is_empty(),
+            "a single rank has no peers"
+        );
     }
     fn max_f64(&self, v: f64) -> f64 {
         v
@@ -128,7 +137,9 @@ impl<'a> Reader<'a> {
         self.at >= self.b.len()
     }
     fn take<const N: usize>(&mut self) -> [u8; N] {
-        let s: [u8; N] = self.b[self.at..self.at + N].try_into().expect("message ends early");
+        let s: [u8; N] = self.b[self.at..self.at + N]
+            .try_into()
+            .expect("message ends early");
         self.at += N;
         s
     }
@@ -151,5 +162,86 @@ impl<'a> Reader<'a> {
     /// Reads a bool.
     pub fn bool(&mut self) -> bool {
         self.take::<1>()[0] != 0
+    }
+}
+
+/// Ranks as threads of one process, for tests and for trying decompositions without MPI:
+/// [`ThreadComm::group`] makes `n` communicators that talk through shared memory.
+pub struct ThreadComm {
+    rank: usize,
+    shared: Arc<ThreadShared>,
+}
+
+struct ThreadShared {
+    n: usize,
+    barrier: std::sync::Barrier,
+    // mailbox[from][to]
+    mail: std::sync::Mutex<Vec<Vec<Vec<u8>>>>,
+}
+
+impl ThreadComm {
+    /// `n` communicators of one group; give one to each thread.
+    pub fn group(n: usize) -> Vec<ThreadComm> {
+        let shared = Arc::new(ThreadShared {
+            n,
+            barrier: std::sync::Barrier::new(n),
+            mail: std::sync::Mutex::new(vec![vec![Vec::new(); n]; n]),
+        });
+        (0..n)
+            .map(|rank| ThreadComm {
+                rank,
+                shared: shared.clone(),
+            })
+            .collect()
+    }
+
+    fn swap(&self, out: &[Vec<u8>]) -> Vec<Vec<u8>> {
+        let sh = &self.shared;
+        {
+            let mut m = sh.mail.lock().unwrap();
+            for (to, b) in out.iter().enumerate() {
+                m[self.rank][to] = b.clone();
+            }
+        }
+        sh.barrier.wait();
+        let got = {
+            let m = sh.mail.lock().unwrap();
+            (0..sh.n).map(|from| m[from][self.rank].clone()).collect()
+        };
+        sh.barrier.wait();
+        got
+    }
+}
+
+impl Comm for ThreadComm {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.shared.n
+    }
+    fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>> {
+        self.swap(&vec![mine.to_vec(); self.shared.n])
+    }
+    fn all_to_all(&self, out: &[Vec<u8>]) -> Vec<Vec<u8>> {
+        self.swap(out)
+    }
+    fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
+        let mut out = vec![Vec::new(); self.shared.n];
+        for (peer, data) in sends {
+            out[*peer] = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        }
+        let got = self.swap(&out);
+        for (peer, buf) in recvs.iter_mut() {
+            let b = &got[*peer];
+            assert_eq!(
+                b.len(),
+                8 * buf.len(),
+                "exchange size mismatch with rank {peer}"
+            );
+            for (k, v) in buf.iter_mut().enumerate() {
+                *v = f64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap());
+            }
+        }
     }
 }

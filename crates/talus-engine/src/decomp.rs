@@ -41,11 +41,19 @@ pub struct Decomposition {
 
 impl std::fmt::Debug for Decomposition {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Decomposition(rank {} of {}, axis {}, cuts {:?})", self.comm.rank(), self.comm.size(), self.axis, self.cuts)
+        write!(
+            f,
+            "Decomposition(rank {} of {}, axis {}, cuts {:?})",
+            self.comm.rank(),
+            self.comm.size(),
+            self.axis,
+            self.cuts
+        )
     }
 }
 
-fn put_particle(w: &mut Writer, q: &ParticleInit) {
+/// Writes a particle record.
+pub(crate) fn put_particle(w: &mut Writer, q: &ParticleInit) {
     w.u64(q.id);
     w.u32(q.kind);
     w.f64(q.radius);
@@ -56,7 +64,8 @@ fn put_particle(w: &mut Writer, q: &ParticleInit) {
     w.bool(q.frozen);
 }
 
-fn get_particle(r: &mut Reader) -> ParticleInit {
+/// Reads a particle record.
+pub(crate) fn get_particle(r: &mut Reader) -> ParticleInit {
     ParticleInit {
         id: r.u64(),
         kind: r.u32(),
@@ -173,7 +182,9 @@ impl Decomposition {
         let n = self.comm.size();
         let me = self.rank();
         let nw = p.n_walls;
-        let leaving: Vec<usize> = (0..p.n_local).filter(|&s| !self.mine(p.x[s][self.axis])).collect();
+        let leaving: Vec<usize> = (0..p.n_local)
+            .filter(|&s| !self.mine(p.x[s][self.axis]))
+            .collect();
         let mut out: Vec<Writer> = (0..n).map(|_| Writer::default()).collect();
         let any_leaving = self.comm.any(!leaving.is_empty());
         if !any_leaving {
@@ -264,7 +275,9 @@ impl Decomposition {
         let mut out: Vec<Writer> = (0..n).map(|_| Writer::default()).collect();
         if me > 0 {
             let cut = self.cuts[me];
-            let slots: Vec<u32> = (0..p.n_local as u32).filter(|&s| p.x[s as usize][a] < cut + halo).collect();
+            let slots: Vec<u32> = (0..p.n_local as u32)
+                .filter(|&s| p.x[s as usize][a] < cut + halo)
+                .collect();
             for &s in &slots {
                 put_particle(&mut out[me - 1], &p.get(s as usize));
             }
@@ -272,7 +285,9 @@ impl Decomposition {
         }
         if me + 1 < n {
             let cut = self.cuts[me + 1];
-            let slots: Vec<u32> = (0..p.n_local as u32).filter(|&s| p.x[s as usize][a] >= cut - halo).collect();
+            let slots: Vec<u32> = (0..p.n_local as u32)
+                .filter(|&s| p.x[s as usize][a] >= cut - halo)
+                .collect();
             for &s in &slots {
                 put_particle(&mut out[me + 1], &p.get(s as usize));
             }
@@ -315,8 +330,18 @@ impl Decomposition {
             self.recv_buf[k].resize(9 * count, 0.0);
         }
         {
-            let sends: Vec<(usize, &[f64])> = self.send.iter().zip(&self.send_buf).map(|((peer, _), b)| (*peer, b.as_slice())).collect();
-            let mut recvs: Vec<(usize, &mut [f64])> = self.recv.iter().zip(self.recv_buf.iter_mut()).map(|((peer, _, _), b)| (*peer, b.as_mut_slice())).collect();
+            let sends: Vec<(usize, &[f64])> = self
+                .send
+                .iter()
+                .zip(&self.send_buf)
+                .map(|((peer, _), b)| (*peer, b.as_slice()))
+                .collect();
+            let mut recvs: Vec<(usize, &mut [f64])> = self
+                .recv
+                .iter()
+                .zip(self.recv_buf.iter_mut())
+                .map(|((peer, _, _), b)| (*peer, b.as_mut_slice()))
+                .collect();
             self.comm.exchange_f64(&sends, &mut recvs);
         }
         for (k, &(_, first, count)) in self.recv.iter().enumerate() {
@@ -329,7 +354,10 @@ impl Decomposition {
                 p.omega[s] = [b[o + 6], b[o + 7], b[o + 8]];
             }
         }
-        debug_assert!(self.recv.iter().all(|&(_, first, count)| (first..first + count).all(|s| p.copy_from[s] == NONE)));
+        debug_assert!(self
+            .recv
+            .iter()
+            .all(|&(_, first, count)| (first..first + count).all(|s| p.copy_from[s] == NONE)));
         self.comm_seconds += t0.elapsed().as_secs_f64();
     }
 }

@@ -26,12 +26,12 @@ pub mod timers;
 pub mod vec3;
 pub mod wall;
 
-pub use comm::{Comm, CommRef, Serial};
+pub use comm::{Comm, CommRef, Serial, ThreadComm};
 pub use contact::{ContactModel, ContactParams};
 pub use decomp::Decomposition;
 pub use domain::{Domain, OutflowRegion};
 pub use particles::{ParticleInit, Particles};
-pub use query::Contact;
+pub use query::{Contact, GlobalView, ParticleRecord};
 pub use simulation::{
     BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats,
 };

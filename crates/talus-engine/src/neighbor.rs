@@ -28,8 +28,8 @@
 use crate::particles::{Particles, NONE};
 use crate::shared::SharedMut;
 use crate::vec3::{Vec3, ZERO};
-use std::collections::HashMap;
 use rayon::prelude::*;
+use std::collections::HashMap;
 
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
@@ -122,8 +122,9 @@ pub struct NeighborList {
     old_pair_start: Vec<u32>,
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
-    /// Old rows of ghosts from other processes, by owner id.
-    old_ghost_rows: HashMap<u64, u32>,
+    /// Old rows of ghosts from other processes (and of their periodic images, which share
+    /// their id), by owner id.
+    old_ghost_rows: HashMap<u64, Vec<u32>>,
     /// Owner id of every old row.
     pub(crate) old_owner_id: Vec<u64>,
     /// Histories handed over for the next build, by owner id: `(partner id, history)`
@@ -183,10 +184,14 @@ impl NeighborList {
         self.old_ghost_rows.clear();
         let rows = self.old_pair_start.len().saturating_sub(1);
         self.old_owner_id.clear();
-        self.old_owner_id.extend_from_slice(&particles.id[..rows.min(particles.n_slots())]);
+        self.old_owner_id
+            .extend_from_slice(&particles.id[..rows.min(particles.n_slots())]);
         for g in particles.n_local..rows.min(particles.n_slots()) {
-            if particles.copy_from[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
-                self.old_ghost_rows.insert(particles.id[g], g as u32);
+            if particles.source[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
+                self.old_ghost_rows
+                    .entry(particles.id[g])
+                    .or_default()
+                    .push(g as u32);
             }
         }
         let rows = self.old_pair_start.len().saturating_sub(1);
@@ -198,7 +203,10 @@ impl NeighborList {
     /// `(partner id, history)` of old row `row`.
     pub(crate) fn old_row(&self, row: usize) -> impl Iterator<Item = (u64, Vec3)> + '_ {
         let (s, e) = if row + 1 < self.old_pair_start.len() {
-            (self.old_pair_start[row] as usize, self.old_pair_start[row + 1] as usize)
+            (
+                self.old_pair_start[row] as usize,
+                self.old_pair_start[row + 1] as usize,
+            )
         } else {
             (0, 0)
         };
@@ -223,7 +231,8 @@ impl NeighborList {
             *r = if i < rows.len() { i as u32 } else { NONE };
         }
         self.old_owner_id.clear();
-        self.old_owner_id.extend_from_slice(&particles.id[..rows.len().min(particles.n_local)]);
+        self.old_owner_id
+            .extend_from_slice(&particles.id[..rows.len().min(particles.n_local)]);
         self.old_ghost_rows.clear();
     }
 
@@ -405,7 +414,10 @@ impl NeighborList {
         // process write to a sink of their own after those (nobody reads it here)
         let total_lower = total - total_pairs;
         let remote = p.copy_from[p.n_local..].contains(&NONE);
-        self.lower_force.resize(total_lower + if remote { total_pairs } else { 0 }, PairForce::default());
+        self.lower_force.resize(
+            total_lower + if remote { total_pairs } else { 0 },
+            PairForce::default(),
+        );
         // histories carried and force entries of the old layout: anything may be nonzero
         self.pair_live.clear();
         self.pair_live.resize(total_pairs, true);
@@ -522,7 +534,7 @@ struct OldRows<'a> {
     start: &'a [u32],
     id: &'a [u64],
     history: &'a [Vec3],
-    ghost_rows: &'a HashMap<u64, u32>,
+    ghost_rows: &'a HashMap<u64, Vec<u32>>,
     extra: &'a HashMap<u64, Vec<(u64, Vec3)>>,
 }
 
@@ -602,7 +614,8 @@ fn full_rows_chunk(
         for &k in &buf.hits[..hits] {
             let j = grid.cell_slots[k as usize] as usize;
             let idj = p.id[j];
-            if idj != idi && !(fi && p.frozen[j]) && (!remote_owner || (j < p.n_local && idj > idi)) {
+            if idj != idi && !(fi && p.frozen[j]) && (!remote_owner || (j < p.n_local && idj > idi))
+            {
                 buf.entries.push((idj, j as u32));
             }
         }
@@ -717,14 +730,9 @@ unsafe fn place_rows_chunk(
         let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
         let tail = re - (qe - qs);
         // where this owner's histories are: its row of the previous build (a local that
-        // stayed, or a ghost owner seen before), and rows handed over (migrants, restores)
-        let prev = if i < p.n_local {
-            p.prev_row[i]
-        } else if qe > qs {
-            old.ghost_rows.get(&p.id[i]).copied().unwrap_or(NONE)
-        } else {
-            NONE
-        };
+        // stayed), and for others every old row under its id (a ghost and its images) and
+        // rows handed over (migrants, restores), merged
+        let prev = if i < p.n_local { p.prev_row[i] } else { NONE };
         let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
             (
                 old.start[prev as usize] as usize,
@@ -733,11 +741,23 @@ unsafe fn place_rows_chunk(
         } else {
             (0, 0)
         };
-        let extra: &[(u64, Vec3)] = if qe > qs && !old.extra.is_empty() {
-            old.extra.get(&p.id[i]).map_or(&[], |v| v.as_slice())
-        } else {
-            &[]
-        };
+        let mut merged: Vec<(u64, Vec3)> = Vec::new();
+        if qe > qs && (i >= p.n_local || prev == NONE) {
+            if let Some(rows) = old.ghost_rows.get(&p.id[i]) {
+                for &r in rows {
+                    let (a, b) = (
+                        old.start[r as usize] as usize,
+                        old.start[r as usize + 1] as usize,
+                    );
+                    merged.extend((a..b).map(|k| (old.id[k], old.history[k])));
+                }
+            }
+            if let Some(v) = old.extra.get(&p.id[i]) {
+                merged.extend_from_slice(v);
+            }
+            merged.sort_by_key(|e| e.0);
+        }
+        let extra: &[(u64, Vec3)] = &merged;
         let mut xs = 0usize;
         for (q, k) in (qs..qe).zip(tail..re) {
             own[q] = i as u32;

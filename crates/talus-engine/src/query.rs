@@ -108,3 +108,120 @@ impl Simulation {
         n
     }
 }
+
+/// One particle of the whole simulation, gathered from every process.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParticleRecord {
+    /// The particle.
+    pub p: crate::particles::ParticleInit,
+    /// Its force in the last evaluation.
+    pub force: Vec3,
+    /// Its torque in the last evaluation.
+    pub torque: Vec3,
+}
+
+/// The whole simulation in id order, the same on every process: what outputs read.
+#[derive(Clone, Debug)]
+pub struct GlobalView {
+    /// Step.
+    pub step: u64,
+    /// Time.
+    pub time: f64,
+    /// Particles in id order.
+    pub particles: Vec<ParticleRecord>,
+    /// Contacts (each once), when asked for.
+    pub contacts: Vec<Contact>,
+}
+
+impl GlobalView {
+    /// [`Simulation::checksum`] of the whole simulation.
+    pub fn checksum(&self) -> u64 {
+        let mut h = crate::simulation::Fnv1a::new();
+        for r in &self.particles {
+            h.write(&r.p.id.to_le_bytes());
+            for v in [r.p.x, r.p.v, r.p.omega] {
+                for c in v {
+                    h.write(&c.to_le_bytes());
+                }
+            }
+        }
+        h.finish()
+    }
+
+    /// Translational and rotational kinetic energy of the mobile particles, in id order.
+    pub fn kinetic_energy(&self) -> (f64, f64) {
+        let (mut kt, mut kr) = (0.0, 0.0);
+        for r in &self.particles {
+            let q = &r.p;
+            if q.frozen {
+                continue;
+            }
+            let (v, w) = (q.v, q.omega);
+            kt += q.mass * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+            kr += (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * q.radius * q.radius * q.mass;
+        }
+        (0.5 * kt, 0.5 * 0.4 * kr)
+    }
+}
+
+impl Simulation {
+    /// The whole simulation, gathered from every process (every process must call it).
+    pub fn global_view(&self, with_contacts: bool) -> GlobalView {
+        use crate::comm::{Reader, Writer};
+        let p = &self.particles;
+        let mut w = Writer::default();
+        for s in 0..p.n_local {
+            crate::decomp::put_particle(&mut w, &p.get(s));
+            w.vec3(p.force[s]);
+            w.vec3(p.torque[s]);
+        }
+        let mut cw = Writer::default();
+        if with_contacts {
+            for c in self.contacts() {
+                cw.u64(c.a);
+                cw.u64(c.b.unwrap_or(u64::MAX));
+                cw.u64(c.wall as u64);
+                cw.vec3(c.force);
+                cw.vec3(c.branch);
+            }
+        }
+        let (parts, conts) = match &self.decomp {
+            Some(d) => (d.comm.all_gather(&w.0), d.comm.all_gather(&cw.0)),
+            None => (vec![w.0], vec![cw.0]),
+        };
+        let mut particles = Vec::with_capacity(p.n_local);
+        for b in &parts {
+            let mut r = Reader::new(b);
+            while !r.done() {
+                let q = crate::decomp::get_particle(&mut r);
+                particles.push(ParticleRecord {
+                    p: q,
+                    force: r.vec3(),
+                    torque: r.vec3(),
+                });
+            }
+        }
+        particles.sort_unstable_by_key(|r| r.p.id);
+        let mut contacts = Vec::new();
+        for b in &conts {
+            let mut r = Reader::new(b);
+            while !r.done() {
+                let (a, b, wall) = (r.u64(), r.u64(), r.u64() as usize);
+                contacts.push(Contact {
+                    a,
+                    b: (b != u64::MAX).then_some(b),
+                    wall,
+                    force: r.vec3(),
+                    branch: r.vec3(),
+                });
+            }
+        }
+        contacts.sort_by_key(|c| (c.a, c.b.unwrap_or(u64::MAX), c.wall));
+        GlobalView {
+            step: self.step,
+            time: self.time(),
+            particles,
+            contacts,
+        }
+    }
+}

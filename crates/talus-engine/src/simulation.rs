@@ -16,9 +16,10 @@
 //!
 //! Velocity-dependent forces therefore see half-step velocities, as in LAMMPS.
 
+use crate::comm::{CommRef, Reader, Writer};
 use crate::contact::ContactParams;
-use crate::domain::Domain;
 use crate::decomp::Decomposition;
+use crate::domain::Domain;
 use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, Touching};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
@@ -243,6 +244,106 @@ impl Simulation {
         sim
     }
 
+    /// A simulation of `particles` spread over the processes of `comm` (every process
+    /// passes the same particles and keeps those in its slab). With one process this is
+    /// [`Simulation::new`].
+    pub fn new_distributed(config: SimConfig, particles: &[ParticleInit], comm: CommRef) -> Self {
+        if comm.size() == 1 {
+            return Self::new(config, particles);
+        }
+        let r_max = particles.iter().map(|q| q.radius).fold(0.0, f64::max);
+        let d = Self::initial_decomposition(&config, comm, r_max, particles.iter().map(|q| q.x));
+        let axis = d.axis;
+        let mine: Vec<ParticleInit> = particles
+            .iter()
+            .filter(|q| d.mine(q.x[axis]))
+            .cloned()
+            .collect();
+        let mut sim = Self::new(config, &mine);
+        sim.r_max = r_max;
+        sim.decomp = Some(d);
+        sim
+    }
+
+    /// The decomposition of a new or restored simulation: slabs along the longest
+    /// non-periodic axis, cut at equal particle counts.
+    fn initial_decomposition(
+        config: &SimConfig,
+        comm: CommRef,
+        r_max: f64,
+        xs: impl Iterator<Item = Vec3>,
+    ) -> Decomposition {
+        let dom = &config.domain;
+        let axis = (0..3)
+            .filter(|&a| !dom.periodic[a])
+            .max_by(|&a, &b| {
+                (dom.hi[a] - dom.lo[a])
+                    .total_cmp(&(dom.hi[b] - dom.lo[b]))
+                    .then(b.cmp(&a))
+            })
+            .expect("a domain decomposition needs a non-periodic axis");
+        let mut d = Decomposition::new(comm, axis, (dom.lo[axis], dom.hi[axis]));
+        let h = d.histogram(xs.map(|x| x[axis]), 4096);
+        d.cuts = d.cuts_from_histogram(&h, Self::min_slab(r_max, config.skin));
+        d
+    }
+
+    /// The thinnest slab: one interaction range (so ghosts come from neighbours only).
+    fn min_slab(r_max: f64, skin: f64) -> f64 {
+        (2.0 * r_max + skin) * 1.01
+    }
+
+    /// Restores a simulation saved by [`Simulation::state`] over the processes of `comm`
+    /// (every process passes the whole state and keeps its slab).
+    pub fn from_state_distributed(config: SimConfig, state: &EngineState, comm: CommRef) -> Self {
+        if comm.size() == 1 {
+            return Self::from_state(config, state);
+        }
+        let r_max = state.particles.iter().map(|q| q.radius).fold(0.0, f64::max);
+        let d = Self::initial_decomposition(&config, comm, r_max, state.x_at_build.iter().copied());
+        let axis = d.axis;
+        let nw = config.domain.walls.len();
+        let keep: Vec<bool> = state.x_at_build.iter().map(|x| d.mine(x[axis])).collect();
+        let pick = |k: usize| keep[k];
+        let sub = EngineState {
+            step: state.step,
+            particles: (0..keep.len())
+                .filter(|&k| pick(k))
+                .map(|k| state.particles[k].clone())
+                .collect(),
+            force_torque: (0..keep.len())
+                .filter(|&k| pick(k))
+                .map(|k| state.force_torque[k])
+                .collect(),
+            x_at_build: (0..keep.len())
+                .filter(|&k| pick(k))
+                .map(|k| state.x_at_build[k])
+                .collect(),
+            wall_history: (0..keep.len())
+                .filter(|&k| pick(k))
+                .flat_map(|k| state.wall_history[k * nw..(k + 1) * nw].to_vec())
+                .collect(),
+            pair_history: (0..keep.len())
+                .filter(|&k| pick(k))
+                .map(|k| state.pair_history[k].clone())
+                .collect(),
+            counters: state.counters,
+            builds: state.builds,
+        };
+        let mut sim = Self::from_state(config, &sub);
+        sim.r_max = r_max;
+        // rows owned by particles elsewhere: needed by the ghost owners of this slab
+        for (k, row) in state.pair_history.iter().enumerate() {
+            if !keep[k] && !row.is_empty() {
+                sim.neighbor
+                    .extra_history
+                    .insert(state.particles[k].id, row.clone());
+            }
+        }
+        sim.decomp = Some(d);
+        sim
+    }
+
     /// Restores a simulation saved by [`Simulation::state`]. The next step continues
     /// bit for bit as the saved run would have.
     pub fn from_state(config: SimConfig, state: &EngineState) -> Self {
@@ -270,24 +371,67 @@ impl Simulation {
 
     /// The state to save in a checkpoint. Call between steps.
     pub fn state(&self) -> EngineState {
-        let n = self.particles.n_local;
-        let p = &self.particles;
         assert!(
             self.pending_insert.is_empty() && self.pending_delete.is_empty(),
             "state() with pending changes"
         );
-        let pair_history = if self.ready {
+        let mine = self.local_state();
+        let Some(d) = &self.decomp else {
+            return mine;
+        };
+        // every process gets the whole state, in id order
+        let nw = self.particles.n_walls;
+        let all = d.comm.all_gather(&encode_state(&mine, nw));
+        let mut parts: Vec<EngineState> = all.iter().map(|b| decode_state(b, nw, &mine)).collect();
+        let mut whole = mine.clone_header();
+        let mut order: Vec<(u64, usize, usize)> = Vec::new();
+        for (r, st) in parts.iter().enumerate() {
+            order.extend(st.particles.iter().enumerate().map(|(k, q)| (q.id, r, k)));
+        }
+        order.sort_unstable();
+        for (_, r, k) in order {
+            let st = &mut parts[r];
+            whole.particles.push(st.particles[k].clone());
+            whole.force_torque.push(st.force_torque[k]);
+            whole.x_at_build.push(st.x_at_build[k]);
+            whole
+                .wall_history
+                .extend_from_slice(&st.wall_history[k * nw..(k + 1) * nw]);
+            whole
+                .pair_history
+                .push(std::mem::take(&mut st.pair_history[k]));
+        }
+        whole
+    }
+
+    /// This process's part of the state, particles in id order.
+    fn local_state(&self) -> EngineState {
+        let n = self.particles.n_local;
+        let p = &self.particles;
+        let nw = p.n_walls;
+        let rows = if self.ready {
             self.neighbor.history_rows(n)
         } else {
             vec![Vec::new(); n]
         };
+        let order = self.slots_by_id();
         EngineState {
             step: self.step,
-            particles: (0..n).map(|s| p.get(s)).collect(),
-            force_torque: (0..n).map(|s| (p.force[s], p.torque[s])).collect(),
-            x_at_build: p.x_at_build[..n].to_vec(),
-            wall_history: p.wall_history.clone(),
-            pair_history,
+            particles: order.iter().map(|&s| p.get(s as usize)).collect(),
+            force_torque: order
+                .iter()
+                .map(|&s| (p.force[s as usize], p.torque[s as usize]))
+                .collect(),
+            x_at_build: order.iter().map(|&s| p.x_at_build[s as usize]).collect(),
+            wall_history: order
+                .iter()
+                .flat_map(|&s| {
+                    p.wall_history[s as usize * nw..(s as usize + 1) * nw]
+                        .iter()
+                        .copied()
+                })
+                .collect(),
+            pair_history: order.iter().map(|&s| rows[s as usize].clone()).collect(),
             counters: self.counters,
             builds: self.neighbor.builds,
         }
@@ -346,21 +490,77 @@ impl Simulation {
         let moved = self.initial_integrate();
         let t1 = self.timers.lap(Phase::Integrate, t0);
         let half_skin = 0.5 * self.config.skin;
-        let t2 = if moved > half_skin * half_skin
+        let mut want = moved > half_skin * half_skin
             || !self.pending_insert.is_empty()
             || !self.pending_delete.is_empty()
-            || std::mem::take(&mut self.rebuild_requested)
-        {
+            || std::mem::take(&mut self.rebuild_requested);
+        if let Some(d) = &mut self.decomp {
+            let c = Instant::now();
+            want = d.comm.any(want);
+            d.comm_seconds += c.elapsed().as_secs_f64();
+        }
+        let t2 = if want {
             self.rebuild();
-            self.timers.lap(Phase::Neighbor, t1)
+            let t = self.timers.lap(Phase::Neighbor, t1);
+            self.take_comm_time(Phase::Neighbor);
+            t
         } else {
+            if let Some(d) = &mut self.decomp {
+                d.update_ghosts(&mut self.particles);
+            }
             self.particles.update_ghosts();
-            self.timers.lap(Phase::Other, t1)
+            let t = self.timers.lap(Phase::Other, t1);
+            self.take_comm_time(Phase::Other);
+            t
         };
         let t3 = self.compute_forces(true, t2);
         self.final_integrate();
-        self.timers.lap(Phase::Integrate, t3);
+        let t4 = self.timers.lap(Phase::Integrate, t3);
+        if self.decomp.is_some() {
+            self.globalize_stats();
+            self.timers.lap(Phase::Comm, t4);
+        }
         self.step += 1;
+    }
+
+    /// Moves the decomposition's communication time out of `phase`, which contained it.
+    fn take_comm_time(&mut self, phase: Phase) {
+        if let Some(d) = &mut self.decomp {
+            let c = std::mem::take(&mut d.comm_seconds);
+            self.timers.comm += c;
+            match phase {
+                Phase::Neighbor => self.timers.neighbor -= c,
+                _ => self.timers.other -= c,
+            }
+        }
+    }
+
+    /// Makes the diagnostics of the last evaluation those of the whole simulation.
+    fn globalize_stats(&mut self) {
+        let d = self.decomp.as_ref().expect("decomposed");
+        let mut w = Writer::default();
+        w.f64(self.stats.max_overlap_fraction);
+        w.u64(self.stats.max_overlap_ids.0);
+        w.u64(self.stats.max_overlap_ids.1);
+        w.u64(self.stats.nonfinite.unwrap_or(u64::MAX));
+        w.u64(self.stats.contacts as u64);
+        let all = d.comm.all_gather(&w.0);
+        let mut st = StepStats {
+            max_overlap_ids: (u64::MAX, u64::MAX),
+            ..Default::default()
+        };
+        let mut bad = None;
+        for b in &all {
+            let mut r = Reader::new(b);
+            let (frac, a, c, nf, n) = (r.f64(), r.u64(), r.u64(), r.u64(), r.u64());
+            worse_overlap(&mut st, frac, (a, c));
+            if nf != u64::MAX {
+                bad = min_id(bad, Some(nf));
+            }
+            st.contacts += n as usize;
+        }
+        st.nonfinite = bad;
+        self.stats = st;
     }
 
     /// Runs `n` steps.
@@ -468,11 +668,12 @@ impl Simulation {
             dom.wrap(&mut p.x[s]);
         }
         // outflow regions and requested deletions
+        let (mut out_n, mut del_n) = (0u64, 0u64);
+        // masses summed in id order, so the total depends neither on the array order nor
+        // on the number of processes
+        let mut gone: Vec<(u64, f64)> = Vec::new();
         if !dom.outflow.is_empty() || !self.pending_delete.is_empty() {
             self.pending_delete.sort_unstable();
-            let (mut out_n, mut out_m, mut del_n) = (0u64, 0.0f64, 0u64);
-            // mass summed in id order, so the total does not depend on the array order
-            let mut gone: Vec<(u64, f64)> = Vec::new();
             let pending = &self.pending_delete;
             let (xs, ids, ms) = (&p.x, &p.id, &p.mass);
             let keep: Vec<bool> = (0..p.n_local)
@@ -491,28 +692,63 @@ impl Simulation {
                 .collect();
             if out_n + del_n > 0 {
                 p.retain(|s| keep[s]);
-                gone.sort_unstable_by_key(|g| g.0);
-                for (_, m) in gone {
-                    out_m += m;
-                }
-                self.counters.outflow += out_n;
-                self.counters.outflow_mass += out_m;
-                self.counters.deleted += del_n;
             }
             self.pending_delete.clear();
         }
+        if let Some(d) = &self.decomp {
+            let mut w = Writer::default();
+            w.u64(del_n);
+            for &(id, m) in &gone {
+                w.u64(id);
+                w.f64(m);
+            }
+            let all = d.comm.all_gather(&w.0);
+            gone.clear();
+            del_n = 0;
+            for b in &all {
+                let mut r = Reader::new(b);
+                del_n += r.u64();
+                while !r.done() {
+                    gone.push((r.u64(), r.f64()));
+                }
+            }
+            out_n = gone.len() as u64;
+        }
+        if out_n + del_n > 0 {
+            gone.sort_unstable_by_key(|g| g.0);
+            let mut out_m = 0.0;
+            for (_, m) in &gone {
+                out_m += m;
+            }
+            self.counters.outflow += out_n;
+            self.counters.outflow_mass += out_m;
+            self.counters.deleted += del_n;
+        }
+        // every process queues the same insertions; each keeps those in its slab
         for q in self.pending_insert.drain(..) {
             self.counters.inserted += 1;
             self.counters.inserted_mass += q.mass;
-            p.push(&q);
+            if self.decomp.as_ref().is_none_or(|d| d.mine(q.x[d.axis])) {
+                p.push(&q);
+            }
         }
         let cutoff = 2.0 * self.r_max + self.config.skin;
+        if let Some(d) = &mut self.decomp {
+            #[allow(clippy::manual_is_multiple_of)]
+            if self.neighbor.builds % d.balance_every == 0 {
+                d.balance(p, Self::min_slab(self.r_max, self.config.skin));
+            }
+            d.migrate(p, &mut self.neighbor);
+        }
         #[allow(clippy::manual_is_multiple_of)] // u64::is_multiple_of is newer than rust-version
         let sort_now =
             self.config.sort_every > 0 && self.neighbor.builds % self.config.sort_every == 0;
         if sort_now {
             self.neighbor.spatial_order(p, cutoff, &mut self.order);
             p.permute(&self.order, &mut self.scratch);
+        }
+        if let Some(d) = &mut self.decomp {
+            d.exchange_ghosts(p, cutoff * (1.0 + 1e-9));
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
         self.neighbor
@@ -544,11 +780,17 @@ impl Simulation {
         p.x[..n].copy_from_slice(&p.x_at_build[..n]);
         let dom = &self.config.domain;
         let cutoff = 2.0 * self.r_max + self.config.skin;
+        if let Some(d) = &mut self.decomp {
+            d.exchange_ghosts(p, cutoff * (1.0 + 1e-9));
+        }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
         self.neighbor
             .build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
+        if let Some(d) = &mut self.decomp {
+            d.update_ghosts(p);
+        }
         p.update_ghosts();
         self.refresh_kick();
     }
@@ -561,7 +803,10 @@ impl Simulation {
         let n = self.particles.n_local;
         // owner rows: the locals, and ghosts from other processes (rows of their pairs
         // with higher-id locals); the images of locals own nothing
-        let n_rows = if self.neighbor.pair_start.len() > n + 1 && self.neighbor.pair_start[self.neighbor.pair_start.len() - 1] > self.neighbor.pair_start[n] {
+        let n_rows = if self.neighbor.pair_start.len() > n + 1
+            && self.neighbor.pair_start[self.neighbor.pair_start.len() - 1]
+                > self.neighbor.pair_start[n]
+        {
             self.neighbor.pair_start.len() - 1
         } else {
             n
@@ -612,7 +857,10 @@ impl Simulation {
                 .enumerate()
                 .for_each(|(c, (st, touching))| {
                     let (first, last) = (bounds[c], bounds[c + 1]);
-                    let (ps, pe) = (rows.pair_start[first] as usize, rows.pair_start[last] as usize);
+                    let (ps, pe) = (
+                        rows.pair_start[first] as usize,
+                        rows.pair_start[last] as usize,
+                    );
                     // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
                     // rows belong to that chunk only, and every pair writes its own entry of
                     // `lower` (partner positions are distinct).
@@ -700,6 +948,9 @@ impl Simulation {
     /// Hash of the bytes of ids, positions, velocities and angular velocities, in id order
     /// (FNV-1a, 64 bit), printed as `state checksum: <hex>`.
     pub fn checksum(&self) -> u64 {
+        if self.decomp.is_some() {
+            return self.global_view(false).checksum();
+        }
         let p = &self.particles;
         let mut h = Fnv1a::new();
         for s in self.slots_by_id() {
@@ -717,6 +968,9 @@ impl Simulation {
     /// Translational and rotational kinetic energy of the mobile particles, summed in
     /// id order.
     pub fn kinetic_energy(&self) -> (f64, f64) {
+        if self.decomp.is_some() {
+            return self.global_view(false).kinetic_energy();
+        }
         let p = &self.particles;
         let (mut kt, mut kr) = (0.0, 0.0);
         for s in self.slots_by_id() {
@@ -1140,5 +1394,69 @@ impl Fnv1a {
 impl Default for Fnv1a {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// The bytes of a process's part of the state (for gathering).
+fn encode_state(st: &EngineState, nw: usize) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.u64(st.particles.len() as u64);
+    for (k, q) in st.particles.iter().enumerate() {
+        crate::decomp::put_particle(&mut w, q);
+        w.vec3(st.force_torque[k].0);
+        w.vec3(st.force_torque[k].1);
+        w.vec3(st.x_at_build[k]);
+        for h in &st.wall_history[k * nw..(k + 1) * nw] {
+            w.vec3(*h);
+        }
+        w.u32(st.pair_history[k].len() as u32);
+        for &(id, h) in &st.pair_history[k] {
+            w.u64(id);
+            w.vec3(h);
+        }
+    }
+    w.0
+}
+
+/// The inverse of [`encode_state`]; step, counters and builds are taken from `like`.
+fn decode_state(b: &[u8], nw: usize, like: &EngineState) -> EngineState {
+    let mut r = Reader::new(b);
+    let n = r.u64() as usize;
+    let mut st = EngineState {
+        particles: Vec::with_capacity(n),
+        force_torque: Vec::with_capacity(n),
+        x_at_build: Vec::with_capacity(n),
+        wall_history: Vec::with_capacity(n * nw),
+        pair_history: Vec::with_capacity(n),
+        ..like.clone_header()
+    };
+    for _ in 0..n {
+        st.particles.push(crate::decomp::get_particle(&mut r));
+        let (f, t) = (r.vec3(), r.vec3());
+        st.force_torque.push((f, t));
+        st.x_at_build.push(r.vec3());
+        for _ in 0..nw {
+            st.wall_history.push(r.vec3());
+        }
+        let m = r.u32() as usize;
+        st.pair_history
+            .push((0..m).map(|_| (r.u64(), r.vec3())).collect());
+    }
+    st
+}
+
+impl EngineState {
+    /// Step, counters and builds of this state, with no particles.
+    fn clone_header(&self) -> EngineState {
+        EngineState {
+            step: self.step,
+            particles: Vec::new(),
+            force_torque: Vec::new(),
+            x_at_build: Vec::new(),
+            wall_history: Vec::new(),
+            pair_history: Vec::new(),
+            counters: self.counters,
+            builds: self.builds,
+        }
     }
 }

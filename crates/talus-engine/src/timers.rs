@@ -17,6 +17,8 @@ pub enum Phase {
     Integrate,
     /// Everything else (ghost updates, diagnostics, outputs driven by the engine).
     Other,
+    /// Messages between processes (domain decomposition only).
+    Comm,
 }
 
 /// Accumulated seconds per phase.
@@ -32,6 +34,9 @@ pub struct Timers {
     pub integrate: f64,
     /// Other.
     pub other: f64,
+    /// Messages between processes.
+    #[serde(default)]
+    pub comm: f64,
 }
 
 impl Timers {
@@ -46,13 +51,14 @@ impl Timers {
             Phase::Walls => self.walls += dt,
             Phase::Integrate => self.integrate += dt,
             Phase::Other => self.other += dt,
+            Phase::Comm => self.comm += dt,
         }
         now
     }
 
     /// Sum of all phases.
     pub fn total(&self) -> f64 {
-        self.neighbor + self.pair + self.walls + self.integrate + self.other
+        self.neighbor + self.pair + self.walls + self.integrate + self.other + self.comm
     }
 
     /// `self - earlier`, phase by phase.
@@ -63,17 +69,19 @@ impl Timers {
             walls: self.walls - earlier.walls,
             integrate: self.integrate - earlier.integrate,
             other: self.other - earlier.other,
+            comm: self.comm - earlier.comm,
         }
     }
 
     /// `(name, seconds)` for every phase, in a fixed order.
-    pub fn named(&self) -> [(&'static str, f64); 5] {
+    pub fn named(&self) -> [(&'static str, f64); 6] {
         [
             ("neighbor", self.neighbor),
             ("pair", self.pair),
             ("walls", self.walls),
             ("integrate", self.integrate),
             ("other", self.other),
+            ("comm", self.comm),
         ]
     }
 }
