@@ -134,6 +134,7 @@ pub fn accumulate(
         }
     }
     let index = IdIndex::new(s, path)?;
+    let px = s.periodic[0].then_some((s.lo[0], s.hi[0]));
     let mut scratch = Vec::with_capacity(16);
     for c in 0..s.contact_a.len() {
         let (ida, idb) = (s.contact_a[c], s.contact_b[c]);
@@ -196,27 +197,68 @@ pub fn accumulate(
             f[2] * b[1],
             f[2] * b[2],
         ];
-        let q1 = fr.to_uw(p1[0], p1[2]);
-        let q2 = fr.to_uw(p2[0], p2[2]);
-        split_segment(grid, q1, q2, &mut scratch, |cell, frac| {
-            let cc = &mut acc[cell * K + CON..cell * K + CON + 9];
-            for (d, tv) in cc.iter_mut().zip(t.iter()) {
-                *d += frac * tv;
+        // across a periodic x boundary the segment continues from the other side; its
+        // pieces keep their share of the whole length
+        let mut pieces = [(p1, p2, 1.0), (p1, p2, 0.0)];
+        if let Some((lo, hi)) = px {
+            let lx = hi - lo;
+            let edge = if p2[0] < lo && p1[0] >= lo {
+                Some((lo, lx))
+            } else if p2[0] > hi && p1[0] <= hi {
+                Some((hi, -lx))
+            } else {
+                None
+            };
+            if let Some((e, shift)) = edge {
+                let sc = (e - p1[0]) / (p2[0] - p1[0]);
+                let c = [
+                    e,
+                    p1[1] + sc * (p2[1] - p1[1]),
+                    p1[2] + sc * (p2[2] - p1[2]),
+                ];
+                pieces = [
+                    (p1, c, sc),
+                    (
+                        [c[0] + shift, c[1], c[2]],
+                        [p2[0] + shift, p2[1], p2[2]],
+                        1.0 - sc,
+                    ),
+                ];
             }
-        });
+        }
+        for (a1, a2, share) in pieces {
+            if share <= 0.0 {
+                continue;
+            }
+            let q1 = fr.to_uw(a1[0], a1[2]);
+            let q2 = fr.to_uw(a2[0], a2[2]);
+            split_segment(grid, q1, q2, &mut scratch, |cell, frac| {
+                let cc = &mut acc[cell * K + CON..cell * K + CON + 9];
+                for (d, tv) in cc.iter_mut().zip(t.iter()) {
+                    *d += share * frac * tv;
+                }
+            });
+        }
     }
     Ok(())
 }
 
 /// Volumes only, each sphere spread over the cells as the product of its exact slab
 /// fractions along u and along w: smooth in both directions (no jump as a centre crosses
-/// a cell edge), conserving each sphere's volume inside the grid.
+/// a cell edge), conserving each sphere's volume inside the grid. With a periodic x axis
+/// the images at +-L_x count too (a sphere across the boundary fills both ends).
 fn accumulate_volume_smooth(grid: &Grid, s: &Sample, acc: &mut [f64]) {
     let fr = &grid.frame;
     let mut fu = Vec::with_capacity(8);
-    for k in 0..s.id.len() {
+    let lx = s.hi[0] - s.lo[0];
+    let images: &[f64] = if s.periodic[0] {
+        &[-1.0, 0.0, 1.0]
+    } else {
+        &[0.0]
+    };
+    for (k, image) in (0..s.id.len()).flat_map(|k| images.iter().map(move |&i| (k, i))) {
         let x = s.x[k].map(|c| c as f64);
-        let (u, w) = fr.to_uw(x[0], x[2]);
+        let (u, w) = fr.to_uw(x[0] + image * lx, x[2]);
         let r = s.radius[k] as f64;
         let vs = sphere_volume(r);
         let i0 = ((u - r - grid.u0) / grid.du).floor().max(0.0);
