@@ -135,9 +135,17 @@ pub(crate) struct Resolved {
 
 pub(crate) fn load_context(run_dir: &Path, opts: &AnalyzeOptions) -> Result<RunContext> {
     let info = read_run_info(run_dir)?;
-    let (thermo, thermo_error) = match read_thermo(run_dir) {
-        Ok(t) => (Some(t), None),
-        Err(e) => (None, Some(format!("{e:#}"))),
+    // a missing thermo.csv only leaves the rates out; a malformed one is an error
+    let (thermo, thermo_error) = if run_dir.join("thermo.csv").exists() {
+        (Some(read_thermo(run_dir)?), None)
+    } else {
+        (
+            None,
+            Some(format!(
+                "{} is missing: no inflow and outflow rates",
+                run_dir.join("thermo.csv").display()
+            )),
+        )
     };
     let samples = select_samples(run_dir, &opts.samples)?;
     let last = read_sample(&samples[samples.len() - 1].1)?;

@@ -74,6 +74,18 @@ pub(crate) struct XyPlot {
     pub vlines: Vec<(f64, String)>,
     pub logx: bool,
     pub logy: bool,
+    /// Where the legend goes (default upper right).
+    pub legend: Legend,
+}
+
+/// Legend corner.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) enum Legend {
+    #[default]
+    UpperRight,
+    UpperLeft,
+    LowerLeft,
+    LowerRight,
 }
 
 fn range_of(vals: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
@@ -124,6 +136,19 @@ fn tick(v: &f64) -> String {
     }
 }
 
+/// A tick label on a log axis: only at 1, 2 and 5 times a power of ten.
+fn tick_log(v: &f64) -> String {
+    let m = *v / 10f64.powf(v.log10().floor());
+    if [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .any(|k| (m - k).abs() < 1e-6 * k)
+    {
+        tick(v)
+    } else {
+        String::new()
+    }
+}
+
 fn draw_xy<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &XyPlot) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -136,7 +161,11 @@ where
         .filter(finite)
         .flat_map(|s| s.pts.iter().map(|q| q.0))
         .chain(p.vlines.iter().map(|v| v.0));
-    let (x0, x1) = range_of(xs, p.logx);
+    let (mut x0, x1) = range_of(xs, p.logx);
+    if p.logx {
+        // start at a decade so that the axis has labels below the first one
+        x0 = 0.999 * 10f64.powf(x0.log10().floor());
+    }
     let ys = p.series.iter().flat_map(|s| {
         s.pts.iter().enumerate().flat_map(move |(k, q)| {
             let e = s
@@ -171,8 +200,10 @@ where
                 .label_style(("sans-serif", 15))
                 .axis_desc_style(("sans-serif", 17))
                 .light_line_style(RGBColor(235, 235, 235))
-                .x_label_formatter(&tick)
-                .y_label_formatter(&tick)
+                .x_label_formatter(if p.logx { &tick_log } else { &tick })
+                .y_label_formatter(if p.logy { &tick_log } else { &tick })
+                .x_labels(if p.logx { 30 } else { 10 })
+                .y_labels(if p.logy { 30 } else { 10 })
                 .draw()
                 .map_err(pe)?;
             let mut any_label = false;
@@ -268,7 +299,12 @@ where
             if any_label {
                 chart
                     .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
+                    .position(match p.legend {
+                        Legend::UpperRight => SeriesLabelPosition::UpperRight,
+                        Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
+                        Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
+                        Legend::LowerRight => SeriesLabelPosition::LowerRight,
+                    })
                     .label_font(("sans-serif", 14))
                     .background_style(WHITE.mix(0.85))
                     .border_style(RGBColor(160, 160, 160))
@@ -693,6 +729,11 @@ pub(crate) fn profile_figures(
             vlines: if mark && !many { vl.clone() } else { vec![] },
             logx: false,
             logy,
+            legend: match name {
+                "tau_xz" | "sigma_zz" => Legend::UpperLeft,
+                "phi" => Legend::LowerRight,
+                _ => Legend::UpperRight,
+            },
         };
         let stem = format!("{prefix}{name}");
         save_xy(dir, &stem, &p)?;
@@ -811,6 +852,7 @@ pub(crate) fn rheology_figures(
             vlines: cut.clone(),
             logx: true,
             logy: false,
+            legend: Legend::UpperLeft,
         },
     )?;
     save_xy(
@@ -824,6 +866,7 @@ pub(crate) fn rheology_figures(
             vlines: cut,
             logx: true,
             logy: false,
+            legend: Legend::LowerLeft,
         },
     )?;
     Ok(vec![

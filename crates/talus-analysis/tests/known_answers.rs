@@ -498,6 +498,23 @@ fn rates_steadiness_and_errors() {
         r#"{"name": "x", "units": "cgs"}"#,
     )
     .unwrap();
+    let thermo = std::fs::read_to_string(dir.path().join("thermo.csv")).unwrap();
+    std::fs::write(
+        dir.path().join("thermo.csv"),
+        thermo.replacen(",sample,0.", ",sample,zero", 1),
+    )
+    .unwrap();
+    let e = format!("{:#}", analyze_run(dir.path(), &opts()).unwrap_err());
+    assert!(
+        e.contains("thermo.csv line 3") && e.contains("inserted_mass"),
+        "{e}"
+    );
+    std::fs::remove_file(dir.path().join("thermo.csv")).unwrap();
+    let s = analyze_run(dir.path(), &opts()).unwrap();
+    assert!(
+        s.inflow_g_per_s.is_nan() && !s.steady,
+        "no thermo.csv, no rates"
+    );
     std::fs::write(
         dir.path().join("samples").join("sample.000000009999.bin"),
         b"TALUSSMPxx",
