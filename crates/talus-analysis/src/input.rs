@@ -49,6 +49,22 @@ impl Units {
         }
     }
 
+    /// Name of the density unit.
+    pub fn density(self) -> &'static str {
+        match self {
+            Units::Cgs => "g/cm^3",
+            Units::Si => "kg/m^3",
+        }
+    }
+
+    /// Name of the acceleration unit.
+    pub fn acceleration(self) -> &'static str {
+        match self {
+            Units::Cgs => "cm/s^2",
+            Units::Si => "m/s^2",
+        }
+    }
+
     /// Name as in `run_info.json`.
     pub fn name(self) -> &'static str {
         match self {

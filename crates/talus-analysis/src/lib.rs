@@ -24,7 +24,7 @@
 //!   exact spherical-segment volume, for spheres whose centre lies in the region along x_p.
 //! - **Velocity and kinetic stress.** Mobile particles only, each with weight m times the
 //!   fraction of its volume in the slab: mean velocity sum(w v) / sum(w) over all samples of
-//!   a set; kinetic stress (1/V) sum w (v - <v>)(v - <v>) per sample, averaged.
+//!   a set; kinetic stress `(1/V) sum w (v - <v>)(v - <v>)` per sample, averaged.
 //! - **Contact stress.** (1/V) sum f (x) b over contacts, f the force on particle a and b the
 //!   branch x_a - x_b (compressive positive), each contact's tensor shared among the slabs its
 //!   branch line crosses by the length fraction inside each (and only the part inside the

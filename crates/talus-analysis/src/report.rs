@@ -64,7 +64,7 @@ pub(crate) fn write_report(dir: &Path, s: &Summary, det: &Details, figs: &[Figur
         html_escape(&s.run)
     );
     h += &format!(
-        "<p>{} samples, standard errors from {} time blocks. Units: {} (lengths in {}, stresses in {}). d = {:.4} {}, ρ_p = {:.4}, g = {} ({}). \
+        "<p>{} samples, standard errors from {} time blocks. Units: {} (lengths in {}, stresses in {}). d = {:.4} {}, ρ_p = {:.4} {}, g = {} {} ({}). \
          Analysis region: {:.4} {} along the surface centred at x = {:.4} {}; bins {:.4} {} thick normal to the surface. \
          Fits use the natural logarithm (log10 fits in <code>summary.json</code> under <code>fit_mu_log10</code>, <code>fit_phi_log10</code>).</p>\n",
         s.n_samples,
@@ -75,7 +75,9 @@ pub(crate) fn write_report(dir: &Path, s: &Summary, det: &Details, figs: &[Figur
         det.d,
         det.length_unit,
         det.rho_p,
+        det.density_unit,
         det.gravity,
+        det.acceleration_unit,
         html_escape(&det.gravity_source),
         det.region_length,
         det.length_unit,

@@ -108,6 +108,10 @@ pub struct Details {
     pub length_unit: String,
     /// Stress unit.
     pub stress_unit: String,
+    /// Density unit.
+    pub density_unit: String,
+    /// Acceleration unit.
+    pub acceleration_unit: String,
     /// Mean diameter of mobile particles (length units).
     pub d: f64,
     /// Mean particle density.
@@ -283,6 +287,8 @@ pub fn summarize(a: &Analysis, imax_fit: f64, iplateau: f64) -> (Summary, Detail
         units: ctx.info.units.name().into(),
         length_unit: ctx.info.units.length().into(),
         stress_unit: ctx.info.units.stress().into(),
+        density_unit: ctx.info.units.density().into(),
+        acceleration_unit: ctx.info.units.acceleration().into(),
         d,
         rho_p: ctx.rho_p,
         gravity: ctx.info.gravity,
