@@ -54,6 +54,27 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// The rheology of a run: free surface, profiles, mu(I), phi(I), figures, report
+    Analyze {
+        /// The run directory
+        run_dir: PathBuf,
+        #[command(flatten)]
+        opts: AnalyzeArgs,
+        /// Output directory (default RUN_DIR/analysis)
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Several runs side by side: profiles overlaid, mu(I) and phi(I) with a pooled fit
+    Compare {
+        /// The run directories
+        #[arg(required = true)]
+        run_dirs: Vec<PathBuf>,
+        /// Output directory
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        opts: AnalyzeArgs,
+    },
     /// Contact time, restitution, overlap and steps per contact of every law of a scenario
     Contact {
         /// The scenario (TOML)
@@ -70,6 +91,40 @@ enum Command {
         #[arg(long, default_value_t = 100_000)]
         particles: usize,
     },
+}
+
+/// Options shared by `analyze` and `compare`.
+#[derive(clap::Args, Clone, Debug)]
+struct AnalyzeArgs {
+    /// Centre of the analysis region along x (length; default 5/8 of the box length)
+    #[arg(long)]
+    centre: Option<f64>,
+    /// Length of the region along the surface (length; default a quarter of the box length)
+    #[arg(long)]
+    length: Option<f64>,
+    /// Bin thickness normal to the surface (length; default the mean diameter)
+    #[arg(long)]
+    bin: Option<f64>,
+    /// Time blocks for standard errors
+    #[arg(long, default_value_t = 10)]
+    blocks: usize,
+    /// Skip figures and the report
+    #[arg(long)]
+    no_figures: bool,
+}
+
+impl AnalyzeArgs {
+    fn options(&self, out: Option<PathBuf>) -> talus_analysis::AnalyzeOptions {
+        talus_analysis::AnalyzeOptions {
+            region_centre_x: self.centre,
+            region_length: self.length,
+            bin_thickness: self.bin,
+            n_blocks: self.blocks,
+            output_dir: out,
+            figures: !self.no_figures,
+            ..Default::default()
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -149,6 +204,16 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
                 out.display()
             );
             let code = report(talus::run::run(&loaded, &opts, interrupt_flag())?);
+            if code == ExitCode::SUCCESS {
+                eprintln!("analysing {}", out.display());
+                let summary =
+                    talus_analysis::analyze_run(&out, &talus_analysis::AnalyzeOptions::default())?;
+                println!("{}", summary.table());
+                println!(
+                    "figures, profiles and report.html in {}",
+                    out.join("analysis").display()
+                );
+            }
             Ok(code)
         }
         Some(Command::Run {
@@ -175,6 +240,25 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
                 quiet,
             };
             Ok(report(talus::run::run(&loaded, &opts, interrupt_flag())?))
+        }
+        Some(Command::Analyze { run_dir, opts, out }) => {
+            let summary = talus_analysis::analyze_run(&run_dir, &opts.options(out.clone()))?;
+            println!("{}", summary.table());
+            println!(
+                "wrote {}",
+                out.unwrap_or_else(|| run_dir.join("analysis")).display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Compare {
+            run_dirs,
+            out,
+            opts,
+        }) => {
+            let c = talus_analysis::compare_runs(&run_dirs, &out, &opts.options(None))?;
+            println!("{}", serde_json::to_string_pretty(&c)?);
+            println!("wrote {}", out.display());
+            Ok(ExitCode::SUCCESS)
         }
         Some(Command::Contact { scenario }) => {
             let loaded = talus::scenario::load(&scenario)?;

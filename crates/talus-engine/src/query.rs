@@ -26,7 +26,7 @@ impl Simulation {
         let p = &self.particles;
         let nl = &self.neighbor;
         let mut out = Vec::new();
-        if nl.pair_start.len() != p.n_local + 1 {
+        if nl.pair_start.len() < p.n_local + 1 {
             return out;
         }
         for i in 0..p.n_local {
