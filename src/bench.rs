@@ -44,6 +44,17 @@ pub fn bed_simulation(n: usize) -> Simulation {
     sim
 }
 
+/// The same simulation spread over the processes of `comm` (unchanged for one process).
+pub fn distribute(sim: Simulation, comm: talus_engine::CommRef) -> Simulation {
+    if comm.size() == 1 {
+        return sim;
+    }
+    let parts: Vec<ParticleInit> = (0..sim.particles.len())
+        .map(|s| sim.particles.get(s))
+        .collect();
+    Simulation::new_distributed(sim.config.clone(), &parts, comm)
+}
+
 /// Spheres in the benchmark snapshot.
 pub const HEAP_SNAPSHOT_PARTICLES: usize = 35_506;
 
@@ -160,7 +171,11 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let steady_allocations = heap.zip(allocs_mid).map(|(h, a)| (h.0)() - a);
     let run_s = t1.elapsed().as_secs_f64();
     BenchResult {
-        particles: sim.particles.len(),
+        particles: {
+            let mut n = [sim.particles.len() as u64];
+            sim.comm().sum_u64s(&mut n);
+            n[0] as usize
+        },
         steps,
         threads: rayon::current_num_threads(),
         setup_s,
@@ -169,6 +184,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         builds: sim.neighbor.builds - builds0,
         build_parts: std::array::from_fn(|k| sim.neighbor.build_seconds[k] - parts0[k]),
         pairs: sim.neighbor.n_pairs(),
+
         contacts: sim.stats.contacts,
         kinetic_energy: sim.kinetic_energy().0,
         checksum: sim.checksum(),

@@ -87,14 +87,23 @@ pub fn step(
         (dom.periodic[a] && spans).then(|| (dom.lo[a], dom.hi[a] - dom.lo[a]))
     });
     placement.reset(d_max, periodic);
-    let p = &sim.particles;
-    for s in 0..p.len() {
-        let x = p.x[s];
-        if (0..3)
-            .all(|a| periodic[a].is_some() || (x[a] > r.lo[a] - d_max && x[a] < r.hi[a] + d_max))
-        {
-            placement.add(x, p.radius[s]);
+    // every particle near the region, on every process (so all place alike)
+    let lo: [f64; 3] = std::array::from_fn(|a| {
+        if periodic[a].is_some() {
+            f64::NEG_INFINITY
+        } else {
+            r.lo[a] - d_max
         }
+    });
+    let hi: [f64; 3] = std::array::from_fn(|a| {
+        if periodic[a].is_some() {
+            f64::INFINITY
+        } else {
+            r.hi[a] + d_max
+        }
+    });
+    for (x, rad) in sim.gather_near(lo, hi) {
+        placement.add(x, rad);
     }
     for q in sim.pending_insertions() {
         placement.add(q.x, q.radius);

@@ -4,6 +4,7 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use talus::run::{RunOptions, RunOutcome};
+use talus_engine::CommRef;
 
 #[global_allocator]
 static ALLOC: talus::alloc_count::Counting = talus::alloc_count::Counting;
@@ -141,13 +142,29 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    match pool.install(|| dispatch(cli.command)) {
+    // one simulation over the MPI processes when built with the `mpi` feature
+    #[cfg(feature = "mpi")]
+    let universe = talus_mpi::init();
+    #[cfg(feature = "mpi")]
+    let comm: CommRef = match &universe {
+        Some((_, c)) => c.clone(),
+        None => talus_engine::comm::serial(),
+    };
+    #[cfg(not(feature = "mpi"))]
+    let comm: CommRef = talus_engine::comm::serial();
+    let root = comm.rank() == 0;
+    let code = match pool.install(|| dispatch(cli.command, comm.clone())) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            if root {
+                eprintln!("error: {e:#}");
+            }
             ExitCode::FAILURE
         }
-    }
+    };
+    #[cfg(feature = "mpi")]
+    drop(universe);
+    code
 }
 
 fn interrupt_flag() -> Arc<AtomicBool> {
@@ -162,7 +179,14 @@ fn interrupt_flag() -> Arc<AtomicBool> {
     flag
 }
 
-fn report(outcome: RunOutcome) -> ExitCode {
+fn report(outcome: RunOutcome, root: bool) -> ExitCode {
+    if !root {
+        return match outcome {
+            RunOutcome::BlowUp(_) => ExitCode::from(3),
+            RunOutcome::Interrupted { .. } => ExitCode::from(130),
+            _ => ExitCode::SUCCESS,
+        };
+    }
     match outcome {
         RunOutcome::Finished { checksum, step } => {
             println!("finished at step {step}");
@@ -186,7 +210,8 @@ fn report(outcome: RunOutcome) -> ExitCode {
     }
 }
 
-fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
+fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode> {
+    let root = comm.rank() == 0;
     match command {
         None => {
             // the quick start: the embedded small heap, then its analysis
@@ -196,6 +221,7 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
             let opts = RunOptions {
                 out: Some(out.clone()),
                 resume: out.join("scenario.toml").exists(),
+                comm: Some(comm.clone()),
                 ..Default::default()
             };
             eprintln!(
@@ -203,8 +229,8 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
                 path.display(),
                 out.display()
             );
-            let code = report(talus::run::run(&loaded, &opts, interrupt_flag())?);
-            if code == ExitCode::SUCCESS {
+            let code = report(talus::run::run(&loaded, &opts, interrupt_flag())?, root);
+            if code == ExitCode::SUCCESS && root {
                 eprintln!("analysing {}", out.display());
                 let summary =
                     talus_analysis::analyze_run(&out, &talus_analysis::AnalyzeOptions::default())?;
@@ -227,8 +253,10 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
             quiet,
         }) => {
             let loaded = talus::scenario::load(&scenario)?;
-            for w in &loaded.warnings {
-                eprintln!("warning: {w}");
+            if root {
+                for w in &loaded.warnings {
+                    eprintln!("warning: {w}");
+                }
             }
             let opts = RunOptions {
                 out,
@@ -238,8 +266,12 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
                 checkpoint_every_steps,
                 progress: if no_progress { Some(false) } else { None },
                 quiet,
+                comm: Some(comm.clone()),
             };
-            Ok(report(talus::run::run(&loaded, &opts, interrupt_flag())?))
+            Ok(report(
+                talus::run::run(&loaded, &opts, interrupt_flag())?,
+                root,
+            ))
         }
         Some(Command::Analyze { run_dir, opts, out }) => {
             let summary = talus_analysis::analyze_run(&run_dir, &opts.options(out.clone()))?;
@@ -275,12 +307,22 @@ fn dispatch(command: Option<Command>) -> anyhow::Result<ExitCode> {
                 "bed" => talus::bench::bed_simulation(particles),
                 other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
             };
+            let sim = talus::bench::distribute(sim, comm.clone());
             let heap: talus::bench::HeapCounters = (
                 talus::alloc_count::allocations,
                 talus::alloc_count::live_bytes,
             );
             let r = talus::bench::run_bench(sim, steps, Some(heap));
+            if !root {
+                return Ok(ExitCode::SUCCESS);
+            }
             println!("{}", talus::bench::report(&case, &r));
+            if comm.size() > 1 {
+                println!(
+                    "processes: {} (the phase times above are process 0's)",
+                    comm.size()
+                );
+            }
             if case == "heap" && steps == 2000 {
                 println!("LAMMPS (tests/data/lammps/bench/log.np1) mobile kinetic energy at step 2000: {}", talus::bench::LAMMPS_KE_2000);
             }

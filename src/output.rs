@@ -1,17 +1,18 @@
 //! What a run writes besides checkpoints: thermo rows, LAMMPS dumps, VTU frames, samples.
+//! Everything is written from a [`GlobalView`] (the whole simulation in id order, gathered
+//! from every process), so the files do not depend on the number of processes.
 
-use crate::lammps_io::dump_atoms;
 use std::path::Path;
-use talus_engine::{Simulation, Timers};
+use talus_engine::{GlobalView, Simulation, Timers};
 use talus_formats::io::write_atomic;
-use talus_formats::lammps::write_dump_frame;
+use talus_formats::lammps::{write_dump_frame, DataAtom, DumpAtom, LammpsData};
 use talus_formats::samples::{sample_file_name, Sample};
 use talus_formats::vtu::{vtu_text, VtuFrame};
 
 /// Header of `thermo.csv` (rates in the scenario's mass unit per time unit).
 pub fn thermo_header(rate_unit: &str) -> String {
     format!(
-        "step,time,stage,particles,mobile,mass_mobile,inflow_rate_{u},outflow_rate_{u},inserted_mass,outflow_mass,ke_translational,ke_rotational,max_overlap_d,contacts,neighbor_builds,steps_per_s,share_neighbor,share_pair,share_walls,share_integrate,share_other",
+        "step,time,stage,particles,mobile,mass_mobile,inflow_rate_{u},outflow_rate_{u},inserted_mass,outflow_mass,ke_translational,ke_rotational,max_overlap_d,contacts,neighbor_builds,steps_per_s,share_neighbor,share_pair,share_walls,share_integrate,share_other,share_comm",
         u = rate_unit
     )
 }
@@ -27,28 +28,32 @@ pub struct ThermoMark {
     pub outflow_mass: f64,
 }
 
+/// Mobile particles and their mass, summed in id order.
+pub fn mobile(view: &GlobalView) -> (usize, f64) {
+    let (mut n, mut m) = (0usize, 0.0f64);
+    for r in &view.particles {
+        if !r.p.frozen {
+            n += 1;
+            m += r.p.mass;
+        }
+    }
+    (n, m)
+}
+
 /// One thermo row. `wall` is the wall-clock seconds since the previous row, `timers` the
-/// phase times over the same interval.
+/// phase times over the same interval (of this process).
 pub fn thermo_row(
+    view: &GlobalView,
     sim: &Simulation,
     stage: &str,
     prev: &ThermoMark,
     wall: f64,
     timers: &Timers,
 ) -> String {
-    let p = &sim.particles;
-    let order = sim.slots_by_id();
-    let (mut mobile, mut mass) = (0usize, 0.0f64);
-    for &s in &order {
-        let s = s as usize;
-        if !p.frozen[s] {
-            mobile += 1;
-            mass += p.mass[s];
-        }
-    }
-    let (kt, kr) = sim.kinetic_energy();
+    let (n_mobile, mass) = mobile(view);
+    let (kt, kr) = view.kinetic_energy();
     let c = sim.counters;
-    let dt_sim = (sim.step - prev.step) as f64 * sim.config.dt;
+    let dt_sim = (view.step - prev.step) as f64 * sim.config.dt;
     let rate = |now: f64, then: f64| {
         if dt_sim > 0.0 {
             (now - then) / dt_sim
@@ -58,17 +63,17 @@ pub fn thermo_row(
     };
     let total = timers.total().max(1e-300);
     let sps = if wall > 0.0 {
-        (sim.step - prev.step) as f64 / wall
+        (view.step - prev.step) as f64 / wall
     } else {
         0.0
     };
     format!(
-        "{},{:?},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{},{},{:.1},{:.3},{:.3},{:.3},{:.3},{:.3}",
-        sim.step,
-        sim.time(),
+        "{},{:?},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{},{},{:.1},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+        view.step,
+        view.time,
         stage,
-        p.len(),
-        mobile,
+        view.particles.len(),
+        n_mobile,
         mass,
         rate(c.inserted_mass, prev.inserted_mass),
         rate(c.outflow_mass, prev.outflow_mass),
@@ -85,6 +90,7 @@ pub fn thermo_row(
         timers.walls / total,
         timers.integrate / total,
         timers.other / total,
+        timers.comm / total,
     )
 }
 
@@ -99,32 +105,77 @@ pub fn boundary_codes(sim: &Simulation) -> [&'static str; 3] {
     })
 }
 
+/// The particles of a view as dump rows.
+pub fn dump_atoms(view: &GlobalView) -> Vec<DumpAtom> {
+    view.particles
+        .iter()
+        .map(|r| DumpAtom {
+            id: r.p.id,
+            kind: r.p.kind + 1,
+            radius: r.p.radius,
+            x: r.p.x,
+            v: r.p.v,
+            omega: r.p.omega,
+            f: r.force,
+            tq: r.torque,
+        })
+        .collect()
+}
+
+/// The particles of a view as a LAMMPS data file (diameter and density per atom).
+pub fn data_file(view: &GlobalView, sim: &Simulation, title: &str) -> LammpsData {
+    let d = &sim.config.domain;
+    LammpsData {
+        title: title.to_string(),
+        n_types: sim.config.contacts.n_types,
+        lo: d.lo,
+        hi: d.hi,
+        atoms: view
+            .particles
+            .iter()
+            .map(|r| {
+                let rad = r.p.radius;
+                DataAtom {
+                    id: r.p.id,
+                    kind: r.p.kind + 1,
+                    diameter: 2.0 * rad,
+                    density: r.p.mass / (4.0 * std::f64::consts::PI / 3.0 * rad * rad * rad),
+                    x: r.p.x,
+                    image: [0; 3],
+                    v: r.p.v,
+                    omega: r.p.omega,
+                }
+            })
+            .collect(),
+    }
+}
+
 /// Writes one LAMMPS dump frame to `path` (atomically).
-pub fn write_dump(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
+pub fn write_dump(view: &GlobalView, sim: &Simulation, path: &Path) -> anyhow::Result<()> {
     let mut s = String::new();
     let d = &sim.config.domain;
     write_dump_frame(
         &mut s,
-        sim.step,
+        view.step,
         d.lo,
         d.hi,
         boundary_codes(sim),
-        &dump_atoms(sim),
+        &dump_atoms(view),
     );
     write_atomic(path, s.as_bytes())?;
     Ok(())
 }
 
 /// Writes one VTU frame to `path` (atomically).
-pub fn write_vtu(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
-    let atoms = dump_atoms(sim);
-    let x: Vec<[f64; 3]> = atoms.iter().map(|a| a.x).collect();
-    let v: Vec<[f64; 3]> = atoms.iter().map(|a| a.v).collect();
-    let w: Vec<[f64; 3]> = atoms.iter().map(|a| a.omega).collect();
-    let f: Vec<[f64; 3]> = atoms.iter().map(|a| a.f).collect();
-    let id: Vec<u64> = atoms.iter().map(|a| a.id).collect();
-    let kind: Vec<u32> = atoms.iter().map(|a| a.kind).collect();
-    let radius: Vec<f64> = atoms.iter().map(|a| a.radius).collect();
+pub fn write_vtu(view: &GlobalView, path: &Path) -> anyhow::Result<()> {
+    let ps = &view.particles;
+    let x: Vec<[f64; 3]> = ps.iter().map(|r| r.p.x).collect();
+    let v: Vec<[f64; 3]> = ps.iter().map(|r| r.p.v).collect();
+    let w: Vec<[f64; 3]> = ps.iter().map(|r| r.p.omega).collect();
+    let f: Vec<[f64; 3]> = ps.iter().map(|r| r.force).collect();
+    let id: Vec<u64> = ps.iter().map(|r| r.p.id).collect();
+    let kind: Vec<u32> = ps.iter().map(|r| r.p.kind + 1).collect();
+    let radius: Vec<f64> = ps.iter().map(|r| r.p.radius).collect();
     let frame = VtuFrame {
         x: &x,
         id: &id,
@@ -138,28 +189,26 @@ pub fn write_vtu(sim: &Simulation, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The analysis sample of the current state.
-pub fn sample(sim: &Simulation) -> Sample {
-    let p = &sim.particles;
+/// The analysis sample of a view (made with its contacts).
+pub fn sample(view: &GlobalView, sim: &Simulation) -> Sample {
     let d = &sim.config.domain;
     let mut s = Sample {
-        step: sim.step,
-        time: sim.time(),
+        step: view.step,
+        time: view.time,
         lo: d.lo,
         hi: d.hi,
         periodic: d.periodic,
         ..Default::default()
     };
-    for slot in sim.slots_by_id() {
-        let i = slot as usize;
-        s.id.push(p.id[i] as u32);
-        s.radius.push(p.radius[i] as f32);
-        s.mass.push(p.mass[i] as f32);
-        s.frozen.push(p.frozen[i]);
-        s.x.push(p.x[i].map(|c| c as f32));
-        s.v.push(p.v[i].map(|c| c as f32));
+    for r in &view.particles {
+        s.id.push(r.p.id as u32);
+        s.radius.push(r.p.radius as f32);
+        s.mass.push(r.p.mass as f32);
+        s.frozen.push(r.p.frozen);
+        s.x.push(r.p.x.map(|c| c as f32));
+        s.v.push(r.p.v.map(|c| c as f32));
     }
-    for c in sim.contacts() {
+    for c in &view.contacts {
         s.contact_a.push(c.a as u32);
         s.contact_b.push(c.b.map_or(u32::MAX, |b| b as u32));
         s.contact_force.push(c.force.map(|v| v as f32));
@@ -168,11 +217,11 @@ pub fn sample(sim: &Simulation) -> Sample {
     s
 }
 
-/// Writes the analysis sample of the current state into `dir`.
-pub fn write_sample(sim: &Simulation, dir: &Path) -> anyhow::Result<()> {
+/// Writes the analysis sample of a view into `dir`.
+pub fn write_sample(view: &GlobalView, sim: &Simulation, dir: &Path) -> anyhow::Result<()> {
     write_atomic(
-        &dir.join(sample_file_name(sim.step)),
-        &sample(sim).to_bytes(),
+        &dir.join(sample_file_name(view.step)),
+        &sample(view, sim).to_bytes(),
     )?;
     Ok(())
 }

@@ -21,8 +21,9 @@
 //! checkpoint if due -> stop (`--stop-after-steps`) or interrupt (Ctrl-C) if asked.
 
 use crate::insert::{self, InserterState};
-use crate::lammps_io::data_from_simulation;
-use crate::output::{thermo_header, thermo_row, write_dump, write_sample, write_vtu, ThermoMark};
+use crate::output::{
+    data_file, thermo_header, thermo_row, write_dump, write_sample, write_vtu, ThermoMark,
+};
 use crate::placement::Placement;
 use crate::scenario::{Loaded, StageSpec};
 use anyhow::{bail, Context, Result};
@@ -32,13 +33,13 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
-use talus_engine::{BlowUp, EngineState, Simulation, Timers};
+use talus_engine::{BlowUp, CommRef, EngineState, Simulation, Timers};
 use talus_formats::io::write_atomic;
 
 const CHECKPOINT_MAGIC: &str = "talus-checkpoint-1";
 
 /// Options of `talus run`.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Default)]
 pub struct RunOptions {
     /// Run directory (default `runs/<name>`).
     pub out: Option<PathBuf>,
@@ -54,6 +55,8 @@ pub struct RunOptions {
     pub progress: Option<bool>,
     /// Print nothing but errors and the final lines.
     pub quiet: bool,
+    /// The processes of a distributed run (default: this one alone).
+    pub comm: Option<CommRef>,
 }
 
 /// How a run ended.
@@ -158,15 +161,19 @@ pub struct RunInfo {
 }
 
 struct Log {
-    file: std::fs::File,
+    /// The log file (process 0 only).
+    file: Option<std::fs::File>,
     bar: Option<indicatif::ProgressBar>,
     quiet: bool,
 }
 
 impl Log {
     fn line(&mut self, s: &str) {
-        let _ = writeln!(self.file, "{s}");
-        let _ = self.file.flush();
+        let Some(f) = &mut self.file else {
+            return;
+        };
+        let _ = writeln!(f, "{s}");
+        let _ = f.flush();
         if self.quiet {
             return;
         }
@@ -174,6 +181,31 @@ impl Log {
             Some(b) => b.println(s),
             None => eprintln!("{s}"),
         }
+    }
+    fn file_only(&mut self, s: &str) {
+        if let Some(f) = &mut self.file {
+            let _ = writeln!(f, "{s}");
+        }
+    }
+}
+
+/// Makes every process return process 0's outcome of `f` (which only process 0 runs).
+fn on_root(comm: &CommRef, f: impl FnOnce() -> Result<()>) -> Result<()> {
+    let mine = if comm.rank() == 0 {
+        f().err().map(|e| format!("{e:#}"))
+    } else {
+        None
+    };
+    if comm.size() == 1 {
+        return match mine {
+            Some(e) => Err(anyhow::anyhow!(e)),
+            None => Ok(()),
+        };
+    }
+    let all = comm.all_gather(mine.unwrap_or_default().as_bytes());
+    match String::from_utf8_lossy(&all[0]).into_owned() {
+        e if e.is_empty() => Ok(()),
+        e => Err(anyhow::anyhow!(e)),
     }
 }
 
@@ -265,8 +297,11 @@ fn phase_summary(t: &Timers) -> String {
     )
 }
 
-/// Runs (or resumes) a scenario.
+/// Runs (or resumes) a scenario. With several processes (`opts.comm`), process 0 writes
+/// every file and the others only compute.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunOutcome> {
+    let comm = opts.comm.clone().unwrap_or_else(talus_engine::comm::serial);
+    let root = comm.rank() == 0;
     let s = &loaded.scenario;
     let resolved = loaded.resolve();
     let dir = opts
@@ -274,106 +309,128 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&loaded.name));
     // the run directory: new, replaced (--force) or continued (--resume)
-    if opts.resume {
-        if !dir.join("scenario.toml").exists() {
-            bail!(
-                "{}: no run to resume here (no scenario.toml)",
-                dir.display()
-            );
+    on_root(&comm, || {
+        if opts.resume {
+            if !dir.join("scenario.toml").exists() {
+                bail!(
+                    "{}: no run to resume here (no scenario.toml)",
+                    dir.display()
+                );
+            }
+            let before = std::fs::read_to_string(dir.join("scenario.toml"))?;
+            if before != loaded.text {
+                bail!(
+                    "{}: differs from {}, which this run started with; resume with the same file or start over with --force",
+                    loaded.path.display(),
+                    dir.join("scenario.toml").display()
+                );
+            }
+        } else if dir.exists() {
+            if !opts.force {
+                bail!("{}: run directory exists; continue it with --resume or replace it with --force", dir.display());
+            }
+            if !is_run_dir(&dir) {
+                bail!(
+                    "{}: exists and is not a Talus run directory; refusing to replace it",
+                    dir.display()
+                );
+            }
+            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
         }
-        let before = std::fs::read_to_string(dir.join("scenario.toml"))?;
-        if before != loaded.text {
-            bail!(
-                "{}: differs from {}, which this run started with; resume with the same file or start over with --force",
-                loaded.path.display(),
-                dir.join("scenario.toml").display()
-            );
+        for sub in ["", "checkpoints", "dumps", "vtu", "samples"] {
+            std::fs::create_dir_all(dir.join(sub))
+                .with_context(|| format!("creating {}", dir.join(sub).display()))?;
         }
-    } else if dir.exists() {
-        if !opts.force {
-            bail!(
-                "{}: run directory exists; continue it with --resume or replace it with --force",
-                dir.display()
-            );
-        }
-        if !is_run_dir(&dir) {
-            bail!(
-                "{}: exists and is not a Talus run directory; refusing to replace it",
-                dir.display()
-            );
-        }
-        std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
-    }
-    for sub in ["", "checkpoints", "dumps", "vtu", "samples"] {
-        std::fs::create_dir_all(dir.join(sub))
-            .with_context(|| format!("creating {}", dir.join(sub).display()))?;
-    }
+        Ok(())
+    })?;
     let dt = resolved.config.dt;
     let mut log = Log {
-        file: std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(dir.join("log.txt"))?,
+        file: if root {
+            Some(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(dir.join("log.txt"))?,
+            )
+        } else {
+            None
+        },
         bar: None,
         quiet: opts.quiet,
     };
     // the simulation: restored or built
     let (mut sim, mut rs) = if opts.resume {
-        let mut found = None;
-        for (step, path) in checkpoints(&dir).into_iter().rev() {
-            let bytes = std::fs::read(&path)?;
-            match postcard::from_bytes::<Checkpoint>(&bytes) {
-                Ok(c) if c.magic == CHECKPOINT_MAGIC => {
-                    found = Some((step, c));
-                    break;
+        // process 0 picks the newest readable checkpoint; every process reads it
+        let mut chosen = String::new();
+        on_root(&comm, || {
+            for (_, path) in checkpoints(&dir).into_iter().rev() {
+                let bytes = std::fs::read(&path)?;
+                match postcard::from_bytes::<Checkpoint>(&bytes) {
+                    Ok(c) if c.magic == CHECKPOINT_MAGIC => {
+                        chosen = path.display().to_string();
+                        return Ok(());
+                    }
+                    _ => log.line(&format!(
+                        "warning: {} is unreadable; trying an older checkpoint",
+                        path.display()
+                    )),
                 }
-                _ => log.line(&format!(
-                    "warning: {} is unreadable; trying an older checkpoint",
-                    path.display()
-                )),
             }
-        }
-        let Some((step, c)) = found else {
             bail!(
                 "{}: no readable checkpoint to resume from",
                 dir.join("checkpoints").display()
-            );
-        };
+            )
+        })?;
+        let chosen = PathBuf::from(
+            String::from_utf8_lossy(&comm.all_gather(chosen.as_bytes())[0]).into_owned(),
+        );
+        let c: Checkpoint = postcard::from_bytes(&std::fs::read(&chosen)?)
+            .with_context(|| format!("reading {}", chosen.display()))?;
         if c.scenario != loaded.text {
             bail!(
                 "{}: checkpoint was written by another scenario",
                 dir.display()
             );
         }
-        // thermo rows after the checkpoint are written again
-        let thermo = dir.join("thermo.csv");
-        if let Ok(text) = std::fs::read_to_string(&thermo) {
-            let kept: Vec<&str> = text
-                .lines()
-                .filter(|l| {
-                    l.split(',')
-                        .next()
-                        .and_then(|v| v.parse::<u64>().ok())
-                        .is_none_or(|st| st <= step)
-                })
-                .collect();
-            write_atomic(&thermo, (kept.join("\n") + "\n").as_bytes())?;
-        }
-        log.line(&format!("resumed from checkpoint at step {step}"));
+        let step = c.engine.step;
+        on_root(&comm, || {
+            // thermo rows after the checkpoint are written again
+            let thermo = dir.join("thermo.csv");
+            if let Ok(text) = std::fs::read_to_string(&thermo) {
+                let kept: Vec<&str> = text
+                    .lines()
+                    .filter(|l| {
+                        l.split(',')
+                            .next()
+                            .and_then(|v| v.parse::<u64>().ok())
+                            .is_none_or(|st| st <= step)
+                    })
+                    .collect();
+                write_atomic(&thermo, (kept.join("\n") + "\n").as_bytes())?;
+            }
+            Ok(())
+        })?;
+        log.line(&format!(
+            "resumed from checkpoint at step {step} on {} process(es)",
+            comm.size()
+        ));
         (
-            Simulation::from_state(resolved.config.clone(), &c.engine),
+            Simulation::from_state_distributed(resolved.config.clone(), &c.engine, comm.clone()),
             c.runner,
         )
     } else {
-        std::fs::write(dir.join("scenario.toml"), &loaded.text)?;
-        std::fs::write(
-            dir.join("resolved.json"),
-            serde_json::to_string_pretty(&resolved.config)?,
-        )?;
-        std::fs::write(
-            dir.join("thermo.csv"),
-            thermo_header(s.units.rate_unit()) + "\n",
-        )?;
+        on_root(&comm, || {
+            std::fs::write(dir.join("scenario.toml"), &loaded.text)?;
+            std::fs::write(
+                dir.join("resolved.json"),
+                serde_json::to_string_pretty(&resolved.config)?,
+            )?;
+            std::fs::write(
+                dir.join("thermo.csv"),
+                thermo_header(s.units.rate_unit()) + "\n",
+            )?;
+            Ok(())
+        })?;
         let mut parts = Vec::new();
         if let Some(dat) = &loaded.data {
             let frozen = &s.particles.as_ref().expect("data file").frozen_types;
@@ -386,7 +443,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         }
         parts.extend(base);
         let next_id = parts.iter().map(|p| p.id + 1).max().unwrap_or(1);
-        let sim = Simulation::new(resolved.config.clone(), &parts);
+        let n = parts.len();
+        let sim = Simulation::new_distributed(resolved.config.clone(), &parts, comm.clone());
         let rs = RunnerState {
             stage: 0,
             stage_start_step: 0,
@@ -399,10 +457,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             finished: false,
         };
         log.line(&format!(
-            "run '{}' started: {} particles, dt {dt:e}, skin {:e}",
+            "run '{}' started: {n} particles, dt {dt:e}, skin {:e}, {} process(es)",
             loaded.name,
-            sim.particles.len(),
-            sim.config.skin
+            sim.config.skin,
+            comm.size()
         ));
         (sim, rs)
     };
@@ -414,49 +472,54 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
     let mut placement = Placement::default();
     let mut clock = Instant::now();
     let mut timers_mark: Timers = sim.timers;
-    let show_bar = opts
-        .progress
-        .unwrap_or_else(|| std::io::stderr().is_terminal())
+    let show_bar = root
+        && opts
+            .progress
+            .unwrap_or_else(|| std::io::stderr().is_terminal())
         && !opts.quiet;
     sim.setup();
-    let save = |sim: &Simulation, rs: &RunnerState, log: &mut Log| -> Result<()> {
-        let c = Checkpoint {
-            magic: CHECKPOINT_MAGIC.into(),
-            scenario: loaded.text.clone(),
-            engine: sim.state(),
-            runner: rs.clone(),
-        };
-        let path = dir
-            .join("checkpoints")
-            .join(format!("ckpt.{:012}.bin", sim.step));
-        write_atomic(&path, &postcard::to_stdvec(&c)?)?;
-        let all = checkpoints(&dir);
-        for (_, old) in all
-            .iter()
-            .take(all.len().saturating_sub(o.keep_checkpoints))
-        {
-            let _ = std::fs::remove_file(old);
-        }
-        let info = RunInfo {
-            name: loaded.name.clone(),
-            units: format!("{:?}", s.units).to_lowercase(),
-            step: sim.step,
-            time: sim.time(),
-            dt,
-            finished: rs.finished,
-            stages: rs.stage_log.clone(),
-            particles: sim.particles.len(),
-            inserted_mass: sim.counters.inserted_mass,
-            outflow_mass: sim.counters.outflow_mass,
-            checksum: format!("{:016x}", sim.checksum()),
-            d_max: resolved.d_max,
-        };
-        write_atomic(
-            &dir.join("run_info.json"),
-            serde_json::to_string_pretty(&info)?.as_bytes(),
-        )?;
-        let _ = log;
-        Ok(())
+    let save = |sim: &Simulation, rs: &RunnerState| -> Result<()> {
+        let engine = sim.state();
+        let checksum = sim.checksum();
+        let particles = engine.particles.len();
+        on_root(&comm, || {
+            let c = Checkpoint {
+                magic: CHECKPOINT_MAGIC.into(),
+                scenario: loaded.text.clone(),
+                engine,
+                runner: rs.clone(),
+            };
+            let path = dir
+                .join("checkpoints")
+                .join(format!("ckpt.{:012}.bin", sim.step));
+            write_atomic(&path, &postcard::to_stdvec(&c)?)?;
+            let all = checkpoints(&dir);
+            for (_, old) in all
+                .iter()
+                .take(all.len().saturating_sub(o.keep_checkpoints))
+            {
+                let _ = std::fs::remove_file(old);
+            }
+            let info = RunInfo {
+                name: loaded.name.clone(),
+                units: format!("{:?}", s.units).to_lowercase(),
+                step: sim.step,
+                time: sim.time(),
+                dt,
+                finished: rs.finished,
+                stages: rs.stage_log.clone(),
+                particles,
+                inserted_mass: sim.counters.inserted_mass,
+                outflow_mass: sim.counters.outflow_mass,
+                checksum: format!("{checksum:016x}"),
+                d_max: resolved.d_max,
+            };
+            write_atomic(
+                &dir.join("run_info.json"),
+                serde_json::to_string_pretty(&info)?.as_bytes(),
+            )?;
+            Ok(())
+        })
     };
     if rs.finished {
         log.line("the run had already finished");
@@ -488,6 +551,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         b.set_position(done);
         Some(b)
     };
+    let global_sum = |v: u64| -> u64 {
+        let mut a = [v];
+        comm.sum_u64s(&mut a);
+        a[0]
+    };
     log.bar = new_bar(&s.stages[rs.stage], sim.step - rs.stage_start_step);
     loop {
         // 1. stage limits and end actions
@@ -510,7 +578,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         };
         if let Some(reason) = reason {
             if let Some(h) = st.freeze_below {
-                let n = sim.freeze_where(|x| x[2] < h);
+                let n = global_sum(sim.freeze_where(|x| x[2] < h) as u64);
                 log.line(&format!(
                     "stage '{}': froze {n} particles below z = {h}",
                     st.name
@@ -525,10 +593,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                 for id in &ids {
                     sim.delete(*id);
                 }
+                let n = global_sum(ids.len() as u64);
                 log.line(&format!(
-                    "stage '{}': deleting {} particles above z = {h}",
-                    st.name,
-                    ids.len()
+                    "stage '{}': deleting {n} particles above z = {h}",
+                    st.name
                 ));
             }
             log.line(&format!(
@@ -556,7 +624,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             log.bar = new_bar(&s.stages[rs.stage], 0);
             continue;
         }
-        // 2. inserters
+        // 2. inserters (every process places the same particles; each keeps its own)
         for name in &st.inserters {
             let k = s
                 .inserters
@@ -576,8 +644,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         sim.step();
         if let Some(b) = sim.blow_up() {
             log.line(&format!("{b}"));
-            let _ = write_dump(&sim, &dir.join("blowup.dump"));
-            std::fs::write(dir.join("blowup.txt"), format!("{b}\n"))?;
+            let view = sim.global_view(false);
+            on_root(&comm, || {
+                let _ = write_dump(&view, &sim, &dir.join("blowup.dump"));
+                std::fs::write(dir.join("blowup.txt"), format!("{b}\n"))?;
+                Ok(())
+            })?;
             let last = checkpoints(&dir)
                 .last()
                 .map(|c| c.1.display().to_string())
@@ -595,9 +667,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         if let Some(sd) = &st.steady {
             let every = ((sd.window / dt) / 40.0).round().max(1.0) as u64;
             if (step - rs.stage_start_step) % every == 0 {
-                let mobile = (0..sim.particles.len())
-                    .filter(|&k| !sim.particles.frozen[k])
-                    .count() as u64;
+                let mobile = global_sum(
+                    (0..sim.particles.len())
+                        .filter(|&k| !sim.particles.frozen[k])
+                        .count() as u64,
+                );
                 rs.flow_points.push((
                     step,
                     sim.counters.inserted_mass,
@@ -610,70 +684,98 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                 }
             }
         }
-        if step % o.thermo_every == 0 {
-            let wall = clock.elapsed().as_secs_f64();
-            clock = Instant::now();
-            let timers = sim.timers.since(&timers_mark);
-            timers_mark = sim.timers;
-            let row = thermo_row(&sim, &st.name, &rs.thermo_mark, wall, &timers);
-            let mut f = std::fs::OpenOptions::new()
-                .append(true)
-                .open(dir.join("thermo.csv"))?;
-            writeln!(f, "{row}")?;
-            let c = sim.counters;
-            let span = (step - rs.thermo_mark.step) as f64 * dt;
-            let line = format!(
-                "[{}] step {step} t {:.5} particles {} inflow {:.3} outflow {:.3} {} max overlap {:.3e} d, {:.0} steps/s",
-                st.name,
-                sim.time(),
-                sim.particles.len(),
-                (c.inserted_mass - rs.thermo_mark.inserted_mass) / span,
-                (c.outflow_mass - rs.thermo_mark.outflow_mass) / span,
-                s.units.rate_unit().replace('_', " "),
-                sim.stats.max_overlap_fraction,
-                (step - rs.thermo_mark.step) as f64 / wall.max(1e-9)
-            );
-            rs.thermo_mark = ThermoMark {
-                step,
-                inserted_mass: c.inserted_mass,
-                outflow_mass: c.outflow_mass,
-            };
-            match &log.bar {
-                Some(b) => {
-                    let _ = writeln!(log.file, "{line}");
+        let thermo_due = step % o.thermo_every == 0;
+        let dump_due = o.dump_every > 0 && step % o.dump_every == 0;
+        let vtu_due = o.vtu_every > 0 && step % o.vtu_every == 0;
+        let sample_due = st.sample && step % o.sample_every == 0;
+        if thermo_due || dump_due || vtu_due || sample_due {
+            let view = sim.global_view(sample_due);
+            if thermo_due {
+                let wall = clock.elapsed().as_secs_f64();
+                clock = Instant::now();
+                let timers = sim.timers.since(&timers_mark);
+                timers_mark = sim.timers;
+                let row = thermo_row(&view, &sim, &st.name, &rs.thermo_mark, wall, &timers);
+                on_root(&comm, || {
+                    let mut f = std::fs::OpenOptions::new()
+                        .append(true)
+                        .open(dir.join("thermo.csv"))?;
+                    writeln!(f, "{row}")?;
+                    Ok(())
+                })?;
+                let c = sim.counters;
+                let span = (step - rs.thermo_mark.step) as f64 * dt;
+                let line = format!(
+                    "[{}] step {step} t {:.5} particles {} inflow {:.3} outflow {:.3} {} max overlap {:.3e} d, {:.0} steps/s",
+                    st.name,
+                    sim.time(),
+                    view.particles.len(),
+                    (c.inserted_mass - rs.thermo_mark.inserted_mass) / span,
+                    (c.outflow_mass - rs.thermo_mark.outflow_mass) / span,
+                    s.units.rate_unit().replace('_', " "),
+                    sim.stats.max_overlap_fraction,
+                    (step - rs.thermo_mark.step) as f64 / wall.max(1e-9)
+                );
+                rs.thermo_mark = ThermoMark {
+                    step,
+                    inserted_mass: c.inserted_mass,
+                    outflow_mass: c.outflow_mass,
+                };
+                if let Some(b) = &log.bar {
                     b.set_message(format!(
                         "t = {:.4}, {} particles",
                         sim.time(),
-                        sim.particles.len()
+                        view.particles.len()
                     ));
+                    log.file_only(&line);
+                } else {
+                    log.line(&line);
                 }
-                None => log.line(&line),
+            }
+            let t = sim.time();
+            on_root(&comm, || {
+                if dump_due {
+                    write_dump(
+                        &view,
+                        &sim,
+                        &dir.join("dumps").join(format!("dump.{step:012}.txt")),
+                    )?;
+                }
+                if vtu_due {
+                    write_vtu(
+                        &view,
+                        &dir.join("vtu").join(format!("particles.{step:012}.vtu")),
+                    )?;
+                }
+                if sample_due {
+                    write_sample(&view, &sim, &dir.join("samples"))?;
+                }
+                Ok(())
+            })?;
+            if vtu_due {
+                rs.vtu_frames.retain(|(ft, _)| *ft < t);
+                rs.vtu_frames
+                    .push((t, format!("vtu/particles.{step:012}.vtu")));
+                on_root(&comm, || {
+                    Ok(talus_formats::vtu::write_pvd(
+                        &dir.join("particles.pvd"),
+                        &rs.vtu_frames,
+                    )?)
+                })?;
             }
         }
         if let Some(b) = &log.bar {
             b.set_position(step - rs.stage_start_step);
         }
-        if o.dump_every > 0 && step % o.dump_every == 0 {
-            write_dump(
-                &sim,
-                &dir.join("dumps").join(format!("dump.{step:012}.txt")),
-            )?;
-        }
-        if o.vtu_every > 0 && step % o.vtu_every == 0 {
-            let name = format!("particles.{step:012}.vtu");
-            write_vtu(&sim, &dir.join("vtu").join(&name))?;
-            rs.vtu_frames.retain(|(t, _)| *t < sim.time());
-            rs.vtu_frames.push((sim.time(), format!("vtu/{name}")));
-            talus_formats::vtu::write_pvd(&dir.join("particles.pvd"), &rs.vtu_frames)?;
-        }
-        if st.sample && step % o.sample_every == 0 {
-            write_sample(&sim, &dir.join("samples"))?;
-        }
         // 5. checkpoint, stop, interrupt
         let stop = opts.stop_after_steps.is_some_and(|n| step >= n);
-        let intr = interrupted.load(Ordering::SeqCst);
+        let mut intr = interrupted.load(Ordering::SeqCst);
+        if comm.size() > 1 {
+            // every process stops at the same step
+            intr = comm.any(intr);
+        }
         if (ckpt_every > 0 && step % ckpt_every == 0) || stop || intr {
-            save(&sim, &rs, &mut log)?;
+            save(&sim, &rs)?;
         }
         if stop || intr {
             if let Some(b) = log.bar.take() {
@@ -697,18 +799,23 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         }
     }
     // finished
-    save(&sim, &rs, &mut log)?;
-    let data = data_from_simulation(
-        &sim,
-        &format!("Talus run '{}' at step {}", loaded.name, sim.step),
-    );
-    write_atomic(&dir.join("final.data"), data.to_text().as_bytes())?;
+    save(&sim, &rs)?;
+    let view = sim.global_view(false);
+    on_root(&comm, || {
+        let data = data_file(
+            &view,
+            &sim,
+            &format!("Talus run '{}' at step {}", loaded.name, sim.step),
+        );
+        write_atomic(&dir.join("final.data"), data.to_text().as_bytes())?;
+        Ok(())
+    })?;
     log.line(&format!(
         "run '{}' finished at step {} (t = {:.6}), {} particles",
         loaded.name,
         sim.step,
         sim.time(),
-        sim.particles.len()
+        view.particles.len()
     ));
     log.line(&phase_summary(&sim.timers));
     Ok(RunOutcome::Finished {

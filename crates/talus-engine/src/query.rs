@@ -225,3 +225,42 @@ impl Simulation {
         }
     }
 }
+
+impl Simulation {
+    /// Centres and radii of all particles (on every process) with centres inside
+    /// `[lo, hi]`, in id order; every process must call it.
+    pub fn gather_near(&self, lo: Vec3, hi: Vec3) -> Vec<(Vec3, f64)> {
+        use crate::comm::{Reader, Writer};
+        let p = &self.particles;
+        let inside = |x: Vec3| (0..3).all(|a| x[a] >= lo[a] && x[a] <= hi[a]);
+        let mut mine: Vec<(u64, Vec3, f64)> = (0..p.n_local)
+            .filter(|&s| inside(p.x[s]))
+            .map(|s| (p.id[s], p.x[s], p.radius[s]))
+            .collect();
+        if let Some(d) = &self.decomp {
+            let mut w = Writer::default();
+            for (id, x, r) in &mine {
+                w.u64(*id);
+                w.vec3(*x);
+                w.f64(*r);
+            }
+            mine.clear();
+            for b in d.comm.all_gather(&w.0) {
+                let mut r = Reader::new(&b);
+                while !r.done() {
+                    mine.push((r.u64(), r.vec3(), r.f64()));
+                }
+            }
+        }
+        mine.sort_unstable_by_key(|e| e.0);
+        mine.into_iter().map(|(_, x, r)| (x, r)).collect()
+    }
+
+    /// The processes of this simulation (a single one unless decomposed).
+    pub fn comm(&self) -> crate::comm::CommRef {
+        match &self.decomp {
+            Some(d) => d.comm.clone(),
+            None => crate::comm::serial(),
+        }
+    }
+}
