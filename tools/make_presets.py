@@ -47,7 +47,7 @@ walls = [
 
 [time]
 dt = 1e-5
-skin = 0.01
+skin = 0.02
 
 [[materials]]
 name = "glass"

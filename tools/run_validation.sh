@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Runs the paper's four flow rates and the side-wall case at the reduced scale, each to its
+# end (resuming from its last checkpoint if it was interrupted), then analyses each and
+# compares them. Outputs in $RUNS (default runs/). Wall times go to $RUNS/walltimes.txt.
+#   tools/run_validation.sh [talus binary]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TALUS=${1:-target/release/talus}
+RUNS=${RUNS:-runs}
+mkdir -p "$RUNS"
+for case in 88 57 73 93 88-sidewalls; do
+  name=heap-reduced-$case
+  dir=$RUNS/$name
+  flags=()
+  [ -e "$dir/scenario.toml" ] && flags=(--resume)
+  start=$(date +%s)
+  "$TALUS" run "examples/$name.toml" --out "$dir" --no-progress "${flags[@]}"
+  echo "$name $(( $(date +%s) - start )) s $(date -Is)" >> "$RUNS/walltimes.txt"
+  "$TALUS" analyze "$dir"
+done
+"$TALUS" compare "$RUNS"/heap-reduced-{57,73,88,93} --out "$RUNS/compare-rates"
+"$TALUS" compare "$RUNS"/heap-reduced-88 "$RUNS"/heap-reduced-88-sidewalls --out "$RUNS/compare-sidewalls"
