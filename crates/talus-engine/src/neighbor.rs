@@ -70,6 +70,36 @@ struct ChunkRows {
     entries: Vec<(u64, u32)>,
     counts: Vec<u32>,
     hits: Vec<u32>,
+    sort_scratch: Vec<(u64, u32)>,
+    higher: Vec<u32>,
+    totals: (u32, u32),
+}
+
+/// Sorts a row by partner id. Rows are short (about seven entries), where a comparison
+/// sort mispredicts a branch at every other step; a rank sort (each entry's place is the
+/// number of smaller ids, the ids of a row being distinct) compares everything with
+/// everything but without branches.
+#[inline]
+fn sort_row(row: &mut [(u64, u32)], scratch: &mut Vec<(u64, u32)>) {
+    const RANK_SORT_MAX: usize = 24;
+    let n = row.len();
+    if n < 2 {
+        return;
+    }
+    if n > RANK_SORT_MAX {
+        row.sort_unstable_by_key(|e| e.0);
+        return;
+    }
+    scratch.clear();
+    scratch.extend_from_slice(row);
+    for a in 0..n {
+        let key = scratch[a].0;
+        let mut rank = 0usize;
+        for e in scratch.iter() {
+            rank += (e.0 < key) as usize;
+        }
+        row[rank] = scratch[a];
+    }
 }
 
 /// The neighbour lists and pair states.
@@ -87,6 +117,7 @@ pub struct NeighborList {
     cell_fill: Vec<u32>,
     binned: Binned,
     chunk_rows: Vec<ChunkRows>,
+    chunk_offsets: Vec<(u32, u32)>,
     /// Start of each local's full row (`n_local + 1` entries).
     pub full_start: Vec<u32>,
     /// Partner slot of each full-row entry.
@@ -252,15 +283,32 @@ impl NeighborList {
     /// Bins every slot into a cell grid of edge >= `edge` over the slots' bounding box.
     fn bin(&mut self, p: &Particles, edge: f64) {
         let n = p.n_slots();
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for s in 0..n {
-            for a in 0..3 {
-                let c = p.x[s][a] + p.shift[s][a];
-                lo[a] = lo[a].min(c);
-                hi[a] = hi[a].max(c);
-            }
-        }
+        // bounding box (min and max are exact, so the parallel reduction gives the same
+        // result in any order)
+        let (lo, hi) = (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .fold(
+                || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+                |(mut lo, mut hi), s| {
+                    for a in 0..3 {
+                        let c = p.x[s][a] + p.shift[s][a];
+                        lo[a] = lo[a].min(c);
+                        hi[a] = hi[a].max(c);
+                    }
+                    (lo, hi)
+                },
+            )
+            .reduce(
+                || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+                |a, b| {
+                    (
+                        std::array::from_fn(|k| a.0[k].min(b.0[k])),
+                        std::array::from_fn(|k| a.1[k].max(b.1[k])),
+                    )
+                },
+            );
+        let (mut lo, mut hi) = (lo, hi);
         if n == 0 {
             lo = ZERO;
             hi = ZERO;
@@ -283,15 +331,19 @@ impl NeighborList {
         self.grid_origin = lo;
         self.grid_dims = dims;
         let ncell = dims[0] * dims[1] * dims[2];
-        self.cell_of.clear();
-        self.cell_of.extend((0..n).map(|s| {
-            let mut idx = [0usize; 3];
-            for a in 0..3 {
-                let c = ((p.x[s][a] + p.shift[s][a] - lo[a]) / cell).floor();
-                idx[a] = (c.max(0.0) as usize).min(dims[a] - 1);
-            }
-            ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32
-        }));
+        self.cell_of.resize(n, 0);
+        self.cell_of
+            .par_iter_mut()
+            .with_min_len(4096)
+            .enumerate()
+            .for_each(|(s, out)| {
+                let mut idx = [0usize; 3];
+                for a in 0..3 {
+                    let c = ((p.x[s][a] + p.shift[s][a] - lo[a]) / cell).floor();
+                    idx[a] = (c.max(0.0) as usize).min(dims[a] - 1);
+                }
+                *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
+            });
         self.cell_start.clear();
         self.cell_start.resize(ncell + 1, 0);
         for &c in &self.cell_of {
@@ -314,15 +366,22 @@ impl NeighborList {
         let b = &mut self.binned;
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
             v.clear();
+            v.resize(n, 0.0);
         }
-        for &s in &self.cell_slots {
-            let s = s as usize;
-            let (x, sh) = (p.x[s], p.shift[s]);
-            b.x.push(x[0] + sh[0]);
-            b.y.push(x[1] + sh[1]);
-            b.z.push(x[2] + sh[2]);
-            b.r.push(p.radius[s]);
-        }
+        let slots = &self.cell_slots;
+        b.x.par_iter_mut()
+            .zip(b.y.par_iter_mut())
+            .zip(b.z.par_iter_mut().zip(b.r.par_iter_mut()))
+            .with_min_len(4096)
+            .enumerate()
+            .for_each(|(k, ((bx, by), (bz, br)))| {
+                let s = slots[k] as usize;
+                let (x, sh) = (p.x[s], p.shift[s]);
+                *bx = x[0] + sh[0];
+                *by = x[1] + sh[1];
+                *bz = x[2] + sh[2];
+                *br = p.radius[s];
+            });
         // padding read (and masked off) by the vector scan's last group of four
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
             v.extend_from_slice(&[0.0; BIN_PAD]);
@@ -380,24 +439,61 @@ impl NeighborList {
                 full_rows_chunk(p, &grid, skin, range, buf, false)
             });
         lap(1, &mut times);
-        // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row)
-        self.full_start.clear();
-        self.full_start.push(0);
-        self.pair_start.clear();
-        self.pair_start.push(0);
+        // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row):
+        //    per chunk in parallel, then the chunks' offsets
+        self.chunk_rows[..nchunks]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(c, buf)| {
+                let mut k = 0usize;
+                buf.higher.clear();
+                let (mut t, mut tp) = (0u32, 0u32);
+                for (r, &cnt) in buf.counts.iter().enumerate() {
+                    let i = c * CHUNK + r;
+                    let row = &buf.entries[k..k + cnt as usize];
+                    let higher = cnt - row.partition_point(|e| e.0 < p.id[i]) as u32;
+                    buf.higher.push(higher);
+                    t += cnt;
+                    tp += higher;
+                    k += cnt as usize;
+                }
+                buf.totals = (t, tp);
+            });
+        self.full_start.resize(n + 1, 0);
+        self.pair_start.resize(n + 1, 0);
         let (mut total, mut total_pairs) = (0u32, 0u32);
+        self.chunk_offsets.clear();
         for buf in &self.chunk_rows[..nchunks] {
-            let mut k = 0usize;
-            for &cnt in &buf.counts {
-                let i = self.full_start.len() - 1;
-                let row = &buf.entries[k..k + cnt as usize];
-                let lower = row.partition_point(|e| e.0 < p.id[i]) as u32;
-                total += cnt;
-                total_pairs += cnt - lower;
-                self.full_start.push(total);
-                self.pair_start.push(total_pairs);
-                k += cnt as usize;
-            }
+            self.chunk_offsets.push((total, total_pairs));
+            total += buf.totals.0;
+            total_pairs += buf.totals.1;
+        }
+        self.full_start[n] = total;
+        self.pair_start[n] = total_pairs;
+        {
+            let fs = SharedMut::new(&mut self.full_start);
+            let ps = SharedMut::new(&mut self.pair_start);
+            let offsets = &self.chunk_offsets;
+            self.chunk_rows[..nchunks]
+                .par_iter()
+                .enumerate()
+                .for_each(|(c, buf)| {
+                    let first = c * CHUNK;
+                    // SAFETY: chunk c writes the starts of its own rows only.
+                    let (f, q) = unsafe {
+                        (
+                            fs.range(first, first + buf.counts.len()),
+                            ps.range(first, first + buf.counts.len()),
+                        )
+                    };
+                    let (mut t, mut tp) = offsets[c];
+                    for (r, (&cnt, &h)) in buf.counts.iter().zip(&buf.higher).enumerate() {
+                        f[r] = t;
+                        q[r] = tp;
+                        t += cnt;
+                        tp += h;
+                    }
+                });
         }
         let (total, total_pairs) = (total as usize, total_pairs as usize);
         self.full_slot.resize(total, 0);
@@ -619,7 +715,7 @@ fn full_rows_chunk(
                 buf.entries.push((idj, j as u32));
             }
         }
-        buf.entries[start..].sort_unstable_by_key(|e| e.0);
+        sort_row(&mut buf.entries[start..], &mut buf.sort_scratch);
         buf.counts.push((buf.entries.len() - start) as u32);
     }
 }
