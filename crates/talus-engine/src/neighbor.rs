@@ -73,6 +73,7 @@ struct ChunkRows {
     sort_scratch: Vec<(u64, u32)>,
     higher: Vec<u32>,
     totals: (u32, u32),
+    most: usize,
 }
 
 /// Sorts a row by partner id. Rows are short (about seven entries), where a comparison
@@ -658,6 +659,12 @@ fn full_rows_chunk(
     let b = grid.binned;
     buf.entries.clear();
     buf.counts.clear();
+    // headroom over the largest row set this chunk has held, so that the rows of later
+    // builds (a few more or less) do not allocate
+    let want = buf.most + buf.most / 4;
+    if buf.entries.capacity() < want {
+        buf.entries.reserve(want);
+    }
     for i in range {
         let start = buf.entries.len();
         // images of locals own nothing (their source does); a ghost from another process
@@ -718,6 +725,7 @@ fn full_rows_chunk(
         sort_row(&mut buf.entries[start..], &mut buf.sort_scratch);
         buf.counts.push((buf.entries.len() - start) as u32);
     }
+    buf.most = buf.most.max(buf.entries.len());
 }
 
 /// The squared cut-off's relative margin of the candidate test.

@@ -49,28 +49,42 @@ pub(crate) struct KernelView<'a> {
 }
 
 /// The touching pairs of one chunk found by pass 1, in row order (structure of arrays,
-/// so that pass 2 loads four pairs' separations with one vector load each). Reused from
-/// step to step; it only grows.
-#[derive(Default, Debug)]
-pub(crate) struct Touching {
+/// so that pass 2 loads four pairs' separations with one vector load each): the chunk's
+/// window of a [`TouchingStore`], room for its pairs and four spare entries.
+pub(crate) struct Touching<'a> {
     /// Pair index.
-    q: Vec<u32>,
+    q: &'a mut [u32],
     /// Owner, relative to the chunk's first particle.
-    k: Vec<u32>,
+    k: &'a mut [u32],
     /// Partner slot (saves pass 2 a gather that its other gathers would wait for).
-    j: Vec<u32>,
+    j: &'a mut [u32],
     /// Canonical separation, components.
+    dx: &'a mut [f64],
+    dy: &'a mut [f64],
+    dz: &'a mut [f64],
+    /// `|d|^2`.
+    rsq: &'a mut [f64],
+}
+
+/// Storage of the [`Touching`] windows of every chunk, sized from the total number of
+/// pairs (plus headroom), which changes little from build to build: the step loop does not
+/// allocate once it has settled. Every entry read is written first.
+#[derive(Default, Debug)]
+pub(crate) struct TouchingStore {
+    q: Vec<u32>,
+    k: Vec<u32>,
+    j: Vec<u32>,
     dx: Vec<f64>,
     dy: Vec<f64>,
     dz: Vec<f64>,
-    /// `|d|^2`.
     rsq: Vec<f64>,
 }
 
-impl Touching {
-    /// Makes room for `n` entries (without clearing: every entry read is written first).
-    fn reserve_len(&mut self, n: usize) {
+impl TouchingStore {
+    /// Makes room for `n` entries in all.
+    pub(crate) fn reserve_len(&mut self, n: usize) {
         if self.q.len() < n {
+            let n = n + n / 4 + 64;
             self.q.resize(n, 0);
             self.k.resize(n, 0);
             self.j.resize(n, 0);
@@ -78,6 +92,49 @@ impl Touching {
             self.dy.resize(n, 0.0);
             self.dz.resize(n, 0.0);
             self.rsq.resize(n, 0.0);
+        }
+    }
+}
+
+/// Shared access to a [`TouchingStore`] for chunks working on disjoint windows.
+pub(crate) struct TouchingShared<'a> {
+    q: SharedMut<'a, u32>,
+    k: SharedMut<'a, u32>,
+    j: SharedMut<'a, u32>,
+    dx: SharedMut<'a, f64>,
+    dy: SharedMut<'a, f64>,
+    dz: SharedMut<'a, f64>,
+    rsq: SharedMut<'a, f64>,
+}
+
+impl<'a> TouchingShared<'a> {
+    /// Wraps the store.
+    pub(crate) fn new(t: &'a mut TouchingStore) -> Self {
+        TouchingShared {
+            q: SharedMut::new(&mut t.q),
+            k: SharedMut::new(&mut t.k),
+            j: SharedMut::new(&mut t.j),
+            dx: SharedMut::new(&mut t.dx),
+            dy: SharedMut::new(&mut t.dy),
+            dz: SharedMut::new(&mut t.dz),
+            rsq: SharedMut::new(&mut t.rsq),
+        }
+    }
+
+    /// The window `start..start + len`.
+    ///
+    /// # Safety
+    /// Windows of concurrent callers must not overlap.
+    pub(crate) unsafe fn window(&self, start: usize, len: usize) -> Touching<'_> {
+        let e = start + len;
+        Touching {
+            q: self.q.range(start, e),
+            k: self.k.range(start, e),
+            j: self.j.range(start, e),
+            dx: self.dx.range(start, e),
+            dy: self.dy.range(start, e),
+            dz: self.dz.range(start, e),
+            rsq: self.rsq.range(start, e),
         }
     }
 }
@@ -102,7 +159,7 @@ pub(crate) unsafe fn pair_rows_chunk(
     lower: &SharedMut<PairForce>,
     fc: &mut [Vec3],
     tc: &mut [Vec3],
-    t: &mut Touching,
+    t: &mut Touching<'_>,
     update: bool,
     dt: f64,
 ) -> StepStats {
@@ -146,7 +203,7 @@ unsafe fn find_touching(
     lower: &SharedMut<PairForce>,
     fc: &mut [Vec3],
     tc: &mut [Vec3],
-    t: &mut Touching,
+    t: &mut Touching<'_>,
     avx2: bool,
 ) -> usize {
     let p0 = rows.pair_start[first] as usize;
@@ -155,7 +212,7 @@ unsafe fn find_touching(
     tc.fill(ZERO);
     // four spare entries: pairs are written at the end of the list whether they touch
     // or not, four at a time by the vector version
-    t.reserve_len(p1 - p0 + 4);
+    debug_assert!(t.q.len() >= p1 - p0 + 4);
     let mut q = p0;
     let mut n = 0usize;
     #[cfg(target_arch = "x86_64")]
@@ -186,7 +243,7 @@ unsafe fn test_pair(
     hist: &mut [Vec3],
     live: &mut [bool],
     lower: &SharedMut<PairForce>,
-    t: &mut Touching,
+    t: &mut Touching<'_>,
 ) -> bool {
     let i = rows.owner[q] as usize;
     let j = rows.partner[q];
@@ -232,7 +289,7 @@ unsafe fn find_touching_avx2(
     hist: &mut [Vec3],
     live: &mut [bool],
     lower: &SharedMut<PairForce>,
-    t: &mut Touching,
+    t: &mut Touching<'_>,
 ) -> (usize, usize) {
     use std::arch::x86_64::*;
     debug_assert!(t.q.len() >= p1 - p0 + 4 && live.len() == p1 - p0 && hist.len() == p1 - p0);
@@ -327,7 +384,7 @@ unsafe fn contact_scalar(
     table: &ContactTable,
     rows: &Rows,
     first: usize,
-    t: &Touching,
+    t: &Touching<'_>,
     m: usize,
     hist: &mut [Vec3],
     lower: &SharedMut<PairForce>,
@@ -410,7 +467,7 @@ unsafe fn contacts_avx2(
     table: &ContactTable,
     rows: &Rows,
     first: usize,
-    t: &Touching,
+    t: &Touching<'_>,
     n_touch: usize,
     hist: &mut [Vec3],
     lower: &SharedMut<PairForce>,
@@ -522,7 +579,7 @@ unsafe fn contact_group_avx2(
     law: &LawLanes,
     rows: &Rows,
     first: usize,
-    t: &Touching,
+    t: &Touching<'_>,
     m: usize,
     hist: &mut [Vec3],
     lower: &SharedMut<PairForce>,

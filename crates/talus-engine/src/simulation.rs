@@ -21,7 +21,7 @@ use crate::contact::ContactParams;
 use crate::decomp::Decomposition;
 use crate::domain::Domain;
 use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
-use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, Touching};
+use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingShared, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::timers::{Phase, Timers};
@@ -193,7 +193,7 @@ pub struct Simulation {
     order: Vec<u32>,
     scratch: PermuteScratch,
     chunk_stats: Vec<StepStats>,
-    chunk_touching: Vec<Touching>,
+    touching: TouchingStore,
     chunk_bounds: Vec<usize>,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
@@ -231,7 +231,7 @@ impl Simulation {
             order: Vec::new(),
             scratch: PermuteScratch::default(),
             chunk_stats: Vec::new(),
-            chunk_touching: Vec::new(),
+            touching: TouchingStore::default(),
             chunk_bounds: Vec::new(),
             decomp: None,
             kick: Vec::new(),
@@ -820,9 +820,9 @@ impl Simulation {
         self.chunk_bounds.push(n_rows);
         let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
-        if self.chunk_touching.len() < nchunks {
-            self.chunk_touching.resize_with(nchunks, Touching::default);
-        }
+        // one window of the touching store per chunk: its pairs and four spare entries
+        self.touching
+            .reserve_len(self.neighbor.pair_start[n_rows] as usize + 4 * nchunks);
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
         // 1. pairs, by owner rows: the owner's sum over its higher-id partners, and each
@@ -851,11 +851,11 @@ impl Simulation {
                 id: &p.id,
             };
             let bounds = &self.chunk_bounds;
+            let touching_store = TouchingShared::new(&mut self.touching);
             self.chunk_stats[..nchunks]
                 .par_iter_mut()
-                .zip(self.chunk_touching[..nchunks].par_iter_mut())
                 .enumerate()
-                .for_each(|(c, (st, touching))| {
+                .for_each(|(c, st)| {
                     let (first, last) = (bounds[c], bounds[c + 1]);
                     let (ps, pe) = (
                         rows.pair_start[first] as usize,
@@ -866,10 +866,23 @@ impl Simulation {
                     // `lower` (partner positions are distinct).
                     let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                     let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
+                    // SAFETY: chunk c's window starts after the windows of the chunks before
+                    // it (their pairs and four spare entries each).
+                    let mut touching = unsafe { touching_store.window(ps + 4 * c, pe - ps + 4) };
                     *st = unsafe {
                         pair_rows_chunk(
-                            &state, table, &rows, first, hist, live, &lower, fc, tc, touching,
-                            update, dt,
+                            &state,
+                            table,
+                            &rows,
+                            first,
+                            hist,
+                            live,
+                            &lower,
+                            fc,
+                            tc,
+                            &mut touching,
+                            update,
+                            dt,
                         )
                     };
                 });
