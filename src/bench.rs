@@ -88,12 +88,6 @@ pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
     };
     let mut cfg = SimConfig::new(domain, ContactTable::uniform(2, law), 1e-5, 0.01);
     cfg.gravity = [0.0, 0.0, -981.0];
-    if let Ok(v) = std::env::var("TALUS_SKIN") {
-        cfg.skin = v.parse().expect("TALUS_SKIN");
-    }
-    if let Ok(v) = std::env::var("TALUS_SORT_EVERY") {
-        cfg.sort_every = v.parse().expect("TALUS_SORT_EVERY");
-    }
     let base = particles_from_data(&data, &[1]);
     let max_id = base.iter().map(|p| p.id).max().unwrap_or(0);
     let mut all: Vec<ParticleInit> = Vec::with_capacity(base.len() * copies_y);

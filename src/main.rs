@@ -91,6 +91,13 @@ enum Command {
         /// For `bed`: number of particles (the heap snapshot tiled along y and cut in x)
         #[arg(long, default_value_t = 100_000)]
         particles: usize,
+        /// Neighbour skin (cm; default 0.01, LAMMPS' in.bench). Results differ only in the
+        /// last bits (periodic wrapping happens at other steps), not in physics
+        #[arg(long)]
+        skin: Option<f64>,
+        /// Spatial re-sort interval in neighbour builds (default 20; 0 = never)
+        #[arg(long)]
+        sort_every: Option<u64>,
     },
 }
 
@@ -301,12 +308,24 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             case,
             steps,
             particles,
+            skin,
+            sort_every,
         }) => {
-            let sim = match case.as_str() {
+            let mut sim = match case.as_str() {
                 "heap" => talus::bench::heap_bench_simulation(1),
                 "bed" => talus::bench::bed_simulation(particles),
                 other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
             };
+            if let Some(sk) = skin {
+                anyhow::ensure!(sk > 0.0, "--skin must be positive");
+                sim = talus_engine::Simulation::new(
+                    talus_engine::SimConfig { skin: sk, ..sim.config.clone() },
+                    &(0..sim.particles.len()).map(|s| sim.particles.get(s)).collect::<Vec<_>>(),
+                );
+            }
+            if let Some(se) = sort_every {
+                sim.config.sort_every = se;
+            }
             let sim = talus::bench::distribute(sim, comm.clone());
             let heap: talus::bench::HeapCounters = (
                 talus::alloc_count::allocations,

@@ -30,6 +30,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--talus", default=os.path.join(ROOT, "target", "release", "talus"))
     ap.add_argument("--skip-lammps", action="store_true")
+    ap.add_argument("--skin", type=float, help="also time Talus on 2 threads with this skin")
+    ap.add_argument("--talus-mpi", help="also time this (mpi-feature) Talus on 1 and 2 MPI ranks, 1 thread each")
     a = ap.parse_args()
     tmp = tempfile.mkdtemp()
     for f in ("in.bench", "heap_snapshot.data.gz"):
@@ -44,6 +46,12 @@ def main():
         ("Talus 1 thread", [a.talus, "--threads", "1", "bench", "heap"]),
         ("Talus 2 threads", [a.talus, "--threads", "2", "bench", "heap"]),
     ]
+    if a.skin:
+        configs.append((f"Talus 2 threads skin {a.skin}", [a.talus, "--threads", "2", "bench", "heap", "--skin", str(a.skin)]))
+    if a.talus_mpi:
+        mpirun = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np"]
+        configs.append(("Talus MPI 1 rank", mpirun + ["1", a.talus_mpi, "--threads", "1", "bench", "heap"]))
+        configs.append(("Talus MPI 2 ranks", mpirun + ["2", a.talus_mpi, "--threads", "1", "bench", "heap"]))
     times = {name: [] for name, _ in configs}
     extra = {}
     for r in range(a.repeats):
@@ -51,7 +59,7 @@ def main():
             dt, out = timed(cmd, tmp)
             times[name].append(dt)
             print(f"{name:16s} run {r + 1}: {dt:7.2f} s", flush=True)
-            if name.startswith("Talus"):
+            if name.startswith("Talus") and out.strip():
                 extra[name] = out
             else:
                 log = open(os.path.join(tmp, "log.np1" if "1 rank" in name else "log.np2")).read()
@@ -70,6 +78,12 @@ def main():
     ratio("Talus 1 thread", "LAMMPS 1 rank")
     ratio("Talus 2 threads", "Talus 1 thread")
     ratio("LAMMPS 2 ranks", "LAMMPS 1 rank")
+    if a.skin:
+        ratio(f"Talus 2 threads skin {a.skin}", "LAMMPS 2 ranks")
+    if a.talus_mpi:
+        ratio("Talus MPI 2 ranks", "LAMMPS 2 ranks")
+        ratio("Talus MPI 1 rank", "LAMMPS 1 rank")
+        ratio("Talus MPI 2 ranks", "Talus MPI 1 rank")
     for k, v in extra.items():
         last = [l for l in v.splitlines() if "kinetic" in l or "checksum" in l or "phases" in l]
         print(f"{k}: " + " | ".join(last))
