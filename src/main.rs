@@ -319,8 +319,13 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             if let Some(sk) = skin {
                 anyhow::ensure!(sk > 0.0, "--skin must be positive");
                 sim = talus_engine::Simulation::new(
-                    talus_engine::SimConfig { skin: sk, ..sim.config.clone() },
-                    &(0..sim.particles.len()).map(|s| sim.particles.get(s)).collect::<Vec<_>>(),
+                    talus_engine::SimConfig {
+                        skin: sk,
+                        ..sim.config.clone()
+                    },
+                    &(0..sim.particles.len())
+                        .map(|s| sim.particles.get(s))
+                        .collect::<Vec<_>>(),
                 );
             }
             if let Some(se) = sort_every {
