@@ -226,3 +226,24 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     let _ = write!(s, "state checksum: {:016x}", r.checksum);
     s
 }
+
+/// Cost of writing analysis samples: `count` samples of the simulation's current state
+/// (gathered view with contacts, encoding, atomic write to a temporary directory), in
+/// seconds per sample, and the bytes of one sample.
+pub fn sampling_cost(sim: &mut Simulation, count: usize) -> (f64, usize) {
+    sim.setup();
+    let dir = std::env::temp_dir().join(format!("talus-sample-cost-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    let t = Instant::now();
+    let mut bytes = 0;
+    for _ in 0..count {
+        let view = sim.global_view(true);
+        let s = crate::output::sample(&view, sim);
+        let b = s.to_bytes();
+        bytes = b.len();
+        talus_formats::io::write_atomic(&dir.join("sample.bin"), &b).expect("temporary sample");
+    }
+    let per = t.elapsed().as_secs_f64() / count.max(1) as f64;
+    let _ = std::fs::remove_dir_all(&dir);
+    (per, bytes)
+}

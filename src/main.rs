@@ -98,6 +98,9 @@ enum Command {
         /// Spatial re-sort interval in neighbour builds (default 20; 0 = never)
         #[arg(long)]
         sort_every: Option<u64>,
+        /// Also time writing this many analysis samples of the state (the cost of sampling)
+        #[arg(long)]
+        samples: Option<usize>,
     },
 }
 
@@ -310,6 +313,7 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             particles,
             skin,
             sort_every,
+            samples,
         }) => {
             let mut sim = match case.as_str() {
                 "heap" => talus::bench::heap_bench_simulation(1),
@@ -331,7 +335,18 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             if let Some(se) = sort_every {
                 sim.config.sort_every = se;
             }
-            let sim = talus::bench::distribute(sim, comm.clone());
+            let mut sim = talus::bench::distribute(sim, comm.clone());
+            if let Some(k) = samples {
+                let (per, bytes) = talus::bench::sampling_cost(&mut sim, k);
+                if root {
+                    println!(
+                        "one analysis sample: {:.1} ms to gather, encode and write, {:.2} MB",
+                        1e3 * per,
+                        bytes as f64 / 1e6
+                    );
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let heap: talus::bench::HeapCounters = (
                 talus::alloc_count::allocations,
                 talus::alloc_count::live_bytes,
