@@ -76,7 +76,7 @@ material = "glass"
 region = {{ lo = [0.0, 0.0, {zlo}], hi = [{slit}, {ly}, {zhi}] }}
 mass_rate = {rate}
 velocity = [0.0, 0.0, {vz}]
-fall_from_top = true
+fall_from_top = {fall}
 size = {{ dist = "mono", diameter = 0.1 }}
 seed = 5
 
@@ -110,7 +110,11 @@ def main():
     os.makedirs("examples", exist_ok=True)
     for case, (slit_d, rate, vz) in CASES.items():
         for scale in ("reduced", "paper"):
-            for walls in ([False, True] if (scale, case) == ("reduced", "88") else [False]):
+            variants = [("", False, True)]
+            if (scale, case) == ("reduced", "88"):
+                # side walls; and a sensitivity case: grains at rest anywhere in the region
+                variants += [("-sidewalls", True, True), ("-restpour", False, False)]
+            for suffix, walls, fall in variants:
                 if scale == "reduced":
                     lx, ly, zlo = 10.0, 1.0, 4.8
                     fill, window, sample, every = 6.0, 0.5, 2.0, 1000
@@ -121,21 +125,23 @@ def main():
                     runtime = "# Expected run time on 2 cores: see docs/validation/README.md (measured from a partial run).\n"
                 zhi = zlo + 4.0
                 r = rate * ly / 1.5
-                name = f"heap-{scale}-{case}" + ("-sidewalls" if walls else "")
+                name = f"heap-{scale}-{case}{suffix}"
                 how = (f"Slit {slit_d} d long in x, mass rate {r:.4g} g/s = {rate} g/s x {ly}/1.5 (the paper's flux per unit width), v_z {vz} cm/s"
-                       + (", frictional side walls at y = 0 and y = L_y" if walls else ", periodic in y") + ".")
+                       + (", frictional side walls at y = 0 and y = L_y" if walls else ", periodic in y")
+                       + ("" if fall else ", grains placed at rest anywhere in the pour region (not fix pour's fall from its top): a sensitivity case")
+                       + ".")
                 write(
                     f"examples/{name}.toml",
-                    title=f"The paper's {rate} g/s case at {scale} scale (L_x = {lx*10:g} d, L_y = {ly*10:g} d)" + (" with side walls" if walls else ""),
+                    title=f"The paper's {rate} g/s case at {scale} scale (L_x = {lx*10:g} d, L_y = {ly*10:g} d)" + (" with side walls" if walls else "") + ("" if fall else ", grains poured at rest from random heights"),
                     how=how,
                     runtime=runtime,
                     name=name,
-                    desc=f"{scale} heap {lx*10:g} d x {ly*10:g} d, slit {slit_d} d, {r:.4g} g/s" + (", side walls" if walls else ""),
+                    desc=f"{scale} heap {lx*10:g} d x {ly*10:g} d, slit {slit_d} d, {r:.4g} g/s" + (", side walls" if walls else "") + ("" if fall else ", rest pour"),
                     lx=lx, ly=ly, lz=zhi + 0.5,
                     periodic="" if walls else 'periodic = ["y"]\n',
                     side="\nside_walls = true" if walls else "",
                     zlo=zlo, zhi=zhi, slit=slit_d / 10.0, rate=round(r, 4), vz=vz,
-                    fill=fill, window=window, sample=sample, sample_every=every,
+                    fill=fill, window=window, sample=sample, sample_every=every, fall="true" if fall else "false",
                 )
                 print("wrote", f"examples/{name}.toml")
 
