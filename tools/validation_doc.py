@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+"""Copies the results of the validation runs into docs/validation/ and writes the tables of
+docs/validation/README.md (between the <!-- tables --> markers).
+
+Run after tools/run_validation.sh and tools/run_sensitivity.sh:
+    python3 tools/validation_doc.py [RUNS]          (RUNS defaults to runs/)
+"""
+import json, os, re, shutil, sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNS = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "runs")
+OUT = os.path.join(ROOT, "docs", "validation")
+CASES = [  # (run, label, paper rate g/s)
+    ("heap-reduced-57", "57.2 g/s", 57.2),
+    ("heap-reduced-73", "73.0 g/s", 73.0),
+    ("heap-reduced-88", "88.3 g/s", 88.3),
+    ("heap-reduced-93", "92.9 g/s", 92.9),
+    ("heap-reduced-88-sidewalls", "88.3 g/s, side walls", 88.3),
+    ("heap-reduced-88-restpour", "88.3 g/s, rest pour", 88.3),
+]
+PER_RUN = ["summary.json", "profiles.csv", "map_speed.png", "mu_I.png"]
+MAIN_FIGS = ["velocity", "log_velocity", "shear_rate", "phi", "tau_xz", "sigma_zz", "mu_I", "phi_I", "map_speed", "map_inertial", "streamlines"]
+COMPARE = {"compare-rates": ["profiles_velocity", "profiles_log_velocity", "profiles_phi", "profiles_sigma_zz", "profiles_tau_xz", "mu_I", "phi_I"],
+           "compare-sidewalls": ["profiles_velocity", "mu_I", "phi_I"],
+           "compare-pour": ["profiles_velocity", "mu_I", "phi_I"]}
+
+
+def engine_seconds(run):
+    total = 0.0
+    try:
+        for line in open(os.path.join(RUNS, run, "log.txt")):
+            m = re.match(r"engine time this session: ([0-9.]+) s", line)
+            if m:
+                total += float(m.group(1))
+    except FileNotFoundError:
+        return None
+    return total
+
+
+def fmt(v, nd=3):
+    return "n/a" if v is None else f"{v:.{nd}f}"
+
+
+def main():
+    os.makedirs(os.path.join(OUT, "figures"), exist_ok=True)
+    rows, summaries = [], {}
+    for run, label, rate in CASES:
+        src = os.path.join(RUNS, run, "analysis")
+        if not os.path.exists(os.path.join(src, "summary.json")):
+            print("missing", run)
+            continue
+        dst = os.path.join(OUT, run)
+        os.makedirs(dst, exist_ok=True)
+        for f in PER_RUN:
+            shutil.copy(os.path.join(src, f), dst)
+        if run == "heap-reduced-88":
+            for f in MAIN_FIGS:
+                shutil.copy(os.path.join(src, f + ".png"), os.path.join(OUT, "figures", f"{run}-{f}.png"))
+        s = json.load(open(os.path.join(src, "summary.json")))
+        info = json.load(open(os.path.join(RUNS, run, "run_info.json")))
+        summaries[run] = s
+        secs = engine_seconds(run)
+        rows.append((run, label, rate, s, info, secs))
+    for c, figs in COMPARE.items():
+        src = os.path.join(RUNS, c)
+        if not os.path.exists(src):
+            continue
+        dst = os.path.join(OUT, c)
+        os.makedirs(dst, exist_ok=True)
+        shutil.copy(os.path.join(src, "compare.json"), dst)
+        for f in figs:
+            shutil.copy(os.path.join(src, f + ".png"), dst)
+    # tables
+    t = []
+    t.append("| run | target inflow (g/s) | inflow / outflow (g/s) | simulated time (s) | steps | engine time (min) |")
+    t.append("| --- | --- | --- | --- | --- | --- |")
+    for run, label, rate, s, info, secs in rows:
+        t.append(f"| `{run}` ({label}) | {rate / 1.5:.2f} | {s['inflow_g_per_s']:.2f} / {s['outflow_g_per_s']:.2f} | {info['time']:.3f} | {info['step']} | {fmt(secs / 60 if secs else None, 0)} |")
+    t.append("")
+    t.append("| quantity | paper | " + " | ".join(label for _, label, _, _, _, _ in rows) + " |")
+    t.append("| --- | --- | " + " | ".join("---" for _ in rows) + " |")
+    def row(name, paper, get):
+        cells = []
+        for _, _, _, s, _, _ in rows:
+            try:
+                cells.append(get(s))
+            except (TypeError, KeyError):
+                cells.append("n/a")
+        t.append(f"| {name} | {paper} | " + " | ".join(cells) + " |")
+    row("surface angle (deg)", "21.6", lambda s: f"{s['surface_angle_deg']:.2f} ± {s['surface_angle_stderr_deg']:.2f}")
+    row("mu plateau (I < 0.09)", "0.36", lambda s: fmt(s["mu_plateau"]))
+    row("mu0 (ln fit, I < 0.1)", "0.38", lambda s: f"{s['fit_mu']['mu0']:.3f} ± {s['fit_mu']['mu0_stderr']:.3f}")
+    row("alpha (ln)", "0.0012", lambda s: f"{s['fit_mu']['alpha']:.4f} ± {s['fit_mu']['alpha_stderr']:.4f}")
+    row("alpha (log10)", "-", lambda s: f"{s['fit_mu_log10']['alpha']:.4f} ± {s['fit_mu_log10']['alpha_stderr']:.4f}")
+    row("phi0 (ln fit, I < 0.1)", "0.598", lambda s: f"{s['fit_phi']['phi0']:.3f} ± {s['fit_phi']['phi0_stderr']:.3f}")
+    row("beta (ln)", "0.0049", lambda s: f"{s['fit_phi']['beta']:.4f} ± {s['fit_phi']['beta_stderr']:.4f}")
+    row("beta (log10)", "-", lambda s: f"{s['fit_phi_log10']['beta']:.4f} ± {s['fit_phi_log10']['beta_stderr']:.4f}")
+    row("velocity decay length (d)", "-", lambda s: fmt(s["velocity_decay_length_d"], 2))
+    row("Cauchy slope ratio sigma_zz", "1", lambda s: fmt(s["cauchy"]["sigma_zz_slope_ratio"]))
+    row("Cauchy slope ratio tau_xz", "1", lambda s: fmt(s["cauchy"]["tau_xz_slope_ratio"]))
+    row("samples", "-", lambda s: str(s["n_samples"]))
+    rates = [s for run, _, _, s, _, _ in rows if run in ("heap-reduced-57", "heap-reduced-73", "heap-reduced-88", "heap-reduced-93")]
+    if len(rates) >= 2:
+        angles = [s["surface_angle_deg"] for s in rates]
+        t.append("")
+        t.append(f"Surface angle over the {len(rates)} flow rates: {min(angles):.2f} to {max(angles):.2f} deg "
+                 f"(mean {sum(angles) / len(angles):.2f}, spread {max(angles) - min(angles):.2f} deg; paper: 21.6 deg at all four).")
+    pooled = os.path.join(OUT, "compare-rates", "compare.json")
+    if os.path.exists(pooled):
+        c = json.load(open(pooled))
+        fm, fp = c["fit_mu"], c["fit_phi"]
+        t.append(f"Pooled over the four rates ({c['n_points']} bins with I < 0.1): mu = {fm['mu0']:.3f} ± {fm['mu0_stderr']:.3f} "
+                 f"+ ({fm['alpha']:.4f} ± {fm['alpha_stderr']:.4f}) ln I (R^2 {fm['r2']:.2f}); phi = {fp['phi0']:.3f} ± {fp['phi0_stderr']:.3f} "
+                 f"- ({fp['beta']:.4f} ± {fp['beta_stderr']:.4f}) ln I (R^2 {fp['r2']:.2f}).")
+    readme = os.path.join(OUT, "README.md")
+    text = open(readme).read() if os.path.exists(readme) else "<!-- tables -->\n<!-- /tables -->\n"
+    text = re.sub(r"<!-- tables -->.*<!-- /tables -->", "<!-- tables -->\n" + "\n".join(t) + "\n<!-- /tables -->", text, flags=re.S)
+    open(readme, "w").write(text)
+    print("\n".join(t))
+
+
+if __name__ == "__main__":
+    main()
