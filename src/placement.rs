@@ -52,7 +52,10 @@ impl Placement {
     /// than `gap`).
     pub fn fits(&self, x: Vec3, r: f64, gap: f64) -> bool {
         let k = self.key(x);
-        let mut keys: Vec<[i64; 3]> = Vec::with_capacity(27);
+        // the 27 neighbouring cells, each once (a periodic axis of fewer than three cells
+        // wraps onto the same cells)
+        let mut keys = [[0i64; 3]; 27];
+        let mut nk = 0;
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
@@ -62,14 +65,15 @@ impl Placement {
                             *c = c.rem_euclid(nc);
                         }
                     }
-                    if !keys.contains(&kk) {
-                        keys.push(kk);
+                    if !keys[..nk].contains(&kk) {
+                        keys[nk] = kk;
+                        nk += 1;
                     }
                 }
             }
         }
-        for kk in keys {
-            let Some(list) = self.grid.get(&kk) else {
+        for kk in &keys[..nk] {
+            let Some(list) = self.grid.get(kk) else {
                 continue;
             };
             for &s in list {

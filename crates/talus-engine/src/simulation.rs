@@ -658,9 +658,9 @@ impl Simulation {
 
     /// Wraps, deletes, inserts, sorts, builds ghosts and lists.
     fn rebuild(&mut self) {
-        if self.ready || !self.restored {
-            self.neighbor.retire_rows(&mut self.particles);
-        }
+        // (a restored simulation builds its first lists in rebuild_lists_as_saved, from the
+        // histories it installed; every build here retires the rows of the one before)
+        self.neighbor.retire_rows(&mut self.particles);
         let p = &mut self.particles;
         p.clear_ghosts();
         let dom = &self.config.domain;

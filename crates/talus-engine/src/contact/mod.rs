@@ -373,8 +373,3 @@ pub(crate) fn history_contact(
     ];
     (f, tor)
 }
-
-/// The contact forces of the paper's model, for tools outside the hot loop.
-pub fn paper_model() -> ContactParams {
-    ContactParams::paper_cgs()
-}
