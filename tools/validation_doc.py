@@ -5,7 +5,7 @@ docs/validation/README.md (between the <!-- tables --> markers).
 Run after tools/run_validation.sh and tools/run_sensitivity.sh:
     python3 tools/validation_doc.py [RUNS]          (RUNS defaults to runs/)
 """
-import json, os, re, shutil, sys
+import csv, json, math, os, re, shutil, sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUNS = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "runs")
@@ -18,7 +18,7 @@ CASES = [  # (run, label, paper rate g/s)
     ("heap-reduced-88-sidewalls", "88.3 g/s, side walls", 88.3),
     ("heap-reduced-88-restpour", "88.3 g/s, rest pour", 88.3),
 ]
-PER_RUN = ["summary.json", "profiles.csv", "map_speed.png", "mu_I.png"]
+PER_RUN = ["summary.json", "analysis.json", "profiles.csv", "map_speed.png", "mu_I.png"]
 MAIN_FIGS = ["velocity", "log_velocity", "shear_rate", "phi", "tau_xz", "sigma_zz", "mu_I", "phi_I", "map_speed", "map_inertial", "streamlines"]
 COMPARE = {"compare-rates": ["profiles_velocity", "profiles_log_velocity", "profiles_phi", "profiles_sigma_zz", "profiles_tau_xz", "mu_I", "phi_I"],
            "compare-sidewalls": ["profiles_velocity", "mu_I", "phi_I"],
@@ -35,6 +35,24 @@ def engine_seconds(run):
     except FileNotFoundError:
         return None
     return total
+
+
+def scenario_width(path):
+    """L_y of a run from its resolved scenario (the [domain] lo and hi)."""
+    import tomllib
+    dom = tomllib.load(open(path, "rb"))["domain"]
+    return dom["hi"][1] - dom["lo"][1]
+
+
+def profile_flux(path, rho_p, dz):
+    """Mass flux per unit width through the analysis region from the profiles:
+    the sum over bins of rho_p phi v_xp dz_p (bins without a velocity are skipped)."""
+    q = 0.0
+    for r in csv.DictReader(open(path)):
+        v, phi = float(r["v_xp"]), float(r["phi"])
+        if not (math.isnan(v) or math.isnan(phi)):
+            q += rho_p * phi * v * dz
+    return q
 
 
 def fmt(v, nd=3):
@@ -57,6 +75,9 @@ def main():
             for f in MAIN_FIGS:
                 shutil.copy(os.path.join(src, f + ".png"), os.path.join(OUT, "figures", f"{run}-{f}.png"))
         s = json.load(open(os.path.join(src, "summary.json")))
+        s["_analysis"] = a = json.load(open(os.path.join(src, "analysis.json")))
+        width = scenario_width(os.path.join(RUNS, run, "scenario.toml"))
+        s["_flux"] = width * profile_flux(os.path.join(src, "profiles.csv"), a["rho_p"], a["bin_thickness"])
         info = json.load(open(os.path.join(RUNS, run, "run_info.json")))
         summaries[run] = s
         secs = engine_seconds(run)
@@ -95,9 +116,18 @@ def main():
     row("phi0 (ln fit, I < 0.1)", "0.598", lambda s: f"{s['fit_phi']['phi0']:.3f} ± {s['fit_phi']['phi0_stderr']:.3f}")
     row("beta (ln)", "0.0049", lambda s: f"{s['fit_phi']['beta']:.4f} ± {s['fit_phi']['beta_stderr']:.4f}")
     row("beta (log10)", "-", lambda s: f"{s['fit_phi_log10']['beta']:.4f} ± {s['fit_phi_log10']['beta_stderr']:.4f}")
+    row("mu of the ln fit at I = 0.01", "0.374 (ln) or 0.378 (log10)",
+        lambda s: f"{s['fit_mu']['mu0'] + s['fit_mu']['alpha'] * math.log(0.01):.3f}")
+    row("phi of the ln fit at I = 0.01", "0.621 (ln) or 0.608 (log10)",
+        lambda s: f"{s['fit_phi']['phi0'] - s['fit_phi']['beta'] * math.log(0.01):.3f}")
+    row("mu plateau / tan(surface angle)", "0.36 / 0.396 = 0.91",
+        lambda s: fmt(s["mu_plateau"] / math.tan(math.radians(s["surface_angle_deg"]))))
+    row("depth where I falls below 0.09 (d)", "about 10", lambda s: fmt(s["_analysis"]["depth_i_009_d"], 1))
     row("velocity decay length (d)", "-", lambda s: fmt(s["velocity_decay_length_d"], 2))
     row("Cauchy slope ratio sigma_zz", "1", lambda s: fmt(s["cauchy"]["sigma_zz_slope_ratio"]))
     row("Cauchy slope ratio tau_xz", "1", lambda s: fmt(s["cauchy"]["tau_xz_slope_ratio"]))
+    row("mass flux through the region from the profiles / inflow (g/s)", "-",
+        lambda s: f"{s['_flux']:.1f} / {s['inflow_g_per_s']:.1f}")
     row("samples", "-", lambda s: str(s["n_samples"]))
     rates = [s for run, _, _, s, _, _ in rows if run in ("heap-reduced-57", "heap-reduced-73", "heap-reduced-88", "heap-reduced-93")]
     if len(rates) >= 2:
