@@ -283,6 +283,42 @@ fn steady(st: &StageSpec, rs: &RunnerState, step: u64, dt: f64) -> Option<(f64, 
 }
 
 /// `engine time this session: ... s (neighbor 40.1%, pair ...)` for the log.
+/// Lines for the log at the end of a stage: for each inserter with a target mass rate that
+/// was active in it, the mass placed against the mass asked so far, and a warning when the
+/// pour region could not take the rate (placements failed because it was too full).
+fn insertion_report(
+    s: &crate::scenario::Scenario,
+    st: &StageSpec,
+    states: &[InserterState],
+    dt: f64,
+) -> Vec<String> {
+    let mass_unit = s.units.rate_unit().split("_per_").next().unwrap_or("");
+    let mut out = Vec::new();
+    for (spec, ist) in s.inserters.iter().zip(states) {
+        let Some(rate) = spec.mass_rate else { continue };
+        if !st.inserters.contains(&spec.name) || ist.active_steps == 0 {
+            continue;
+        }
+        let asked = rate * ist.active_steps as f64 * dt;
+        let short = 1.0 - ist.inserted_mass / asked;
+        let mut line = format!(
+            "inserter '{}': placed {:.4} {mass_unit} of the {:.4} {mass_unit} asked so far ({:.1}% short; {} failed placement attempts)",
+            spec.name,
+            ist.inserted_mass,
+            asked,
+            100.0 * short.max(0.0),
+            ist.failed_attempts
+        );
+        if short > 0.01 {
+            line.push_str(
+                "; warning: the pour region is too full to take this rate (make it taller, or start the grains faster)",
+            );
+        }
+        out.push(line);
+    }
+    out
+}
+
 fn phase_summary(t: &Timers) -> String {
     let total = t.total().max(1e-300);
     let parts: Vec<String> = t
@@ -605,6 +641,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                 sim.step,
                 sim.time()
             ));
+            for line in insertion_report(s, st, &rs.inserters, dt) {
+                log.line(&line);
+            }
             rs.stage_log.push(StageRecord {
                 name: st.name.clone(),
                 start_step: rs.stage_start_step,
@@ -886,5 +925,45 @@ mod tests {
         assert!(steady(&stage(), &rs, 200, dt).is_none());
         // too early in the stage
         assert!(steady(&stage(), &state(pts[..50].to_vec()), 50, dt).is_none());
+    }
+
+    #[test]
+    fn insertion_report_warns_when_the_region_cannot_take_the_rate() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/heap-quick.toml"),
+        )
+        .unwrap();
+        let loaded = crate::scenario::load_str(std::path::Path::new("q.toml"), &text).unwrap();
+        let s = &loaded.scenario;
+        let spec = &s.inserters[0];
+        let st = s
+            .stages
+            .iter()
+            .find(|st| st.inserters.contains(&spec.name))
+            .unwrap();
+        let rate = spec.mass_rate.expect("heap-quick pours at a mass rate");
+        let dt = 1e-5;
+        let mut ist = InserterState::new(spec);
+        ist.active_steps = 100_000;
+        // all of it placed: a report, no warning
+        ist.inserted_mass = rate * 1.0;
+        let lines = insertion_report(s, st, std::slice::from_ref(&ist), dt);
+        assert_eq!(lines.len(), 1);
+        assert!(lines[0].contains("(0.0% short; 0 failed"), "{}", lines[0]);
+        assert!(!lines[0].contains("warning"));
+        // 5% short after failed placements: the warning
+        ist.inserted_mass = rate * 0.95;
+        ist.failed_attempts = 1234;
+        let lines = insertion_report(s, st, std::slice::from_ref(&ist), dt);
+        assert!(
+            lines[0].contains("(5.0% short; 1234 failed"),
+            "{}",
+            lines[0]
+        );
+        assert!(lines[0].contains("warning: the pour region is too full"));
+        // a stage without the inserter: nothing
+        let mut other = st.clone();
+        other.inserters.clear();
+        assert!(insertion_report(s, &other, &[ist], dt).is_empty());
     }
 }

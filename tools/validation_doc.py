@@ -26,14 +26,20 @@ COMPARE = {"compare-rates": ["profiles_velocity", "profiles_log_velocity", "prof
 
 
 def engine_seconds(run):
-    total = 0.0
+    """Wall time of the time stepping, from the steps/s column of thermo.csv (each row covers
+    the steps since the previous one). Unlike the log's per-session totals this survives a
+    session that was killed; rows repeated after a resume count once."""
+    rate = {}
     try:
-        for line in open(os.path.join(RUNS, run, "log.txt")):
-            m = re.match(r"engine time this session: ([0-9.]+) s", line)
-            if m:
-                total += float(m.group(1))
+        for r in csv.DictReader(open(os.path.join(RUNS, run, "thermo.csv"))):
+            rate[int(r["step"])] = float(r["steps_per_s"])
     except FileNotFoundError:
         return None
+    total, prev = 0.0, 0
+    for step in sorted(rate):
+        if rate[step] > 0:
+            total += (step - prev) / rate[step]
+        prev = step
     return total
 
 
@@ -93,7 +99,7 @@ def main():
             shutil.copy(os.path.join(src, f + ".png"), dst)
     # tables
     t = []
-    t.append("| run | target inflow (g/s) | inflow / outflow (g/s) | simulated time (s) | steps | engine time (min) |")
+    t.append("| run | target inflow (g/s) | inflow / outflow (g/s) | simulated time (s) | steps | wall time of the stepping (min) |")
     t.append("| --- | --- | --- | --- | --- | --- |")
     for run, label, rate, s, info, secs in rows:
         t.append(f"| `{run}` ({label}) | {rate / 1.5:.2f} | {s['inflow_g_per_s']:.2f} / {s['outflow_g_per_s']:.2f} | {info['time']:.3f} | {info['step']} | {fmt(secs / 60 if secs else None, 0)} |")
