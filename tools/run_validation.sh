@@ -19,4 +19,4 @@ for case in 88 57 73 93 88-sidewalls; do
   "$TALUS" analyze "$dir"
 done
 "$TALUS" compare "$RUNS"/heap-reduced-{57,73,88,93} --out "$RUNS/compare-rates"
-"$TALUS" compare "$RUNS"/heap-reduced-88 "$RUNS"/heap-reduced-88-sidewalls --out "$RUNS/compare-sidewalls"
+"$TALUS" compare "$RUNS"/heap-reduced-{73,88,88-sidewalls} --out "$RUNS/compare-sidewalls"
