@@ -17,6 +17,8 @@ How the presets realise it (the paper does not say more):
   h), hence the 4 cm.
 - Reduced scale (L_x = 100 d, L_y = 10 d): the slit keeps its length in x (in d) and spans
   the reduced width, and the mass rate keeps the paper's flux per unit width, R * 10/15.
+- With side walls the heap is steeper, so its pour region sits higher (z = 10 to 14 cm
+  instead of 4.8 to 8.8 cm in the reduced box), above the heap's top.
 - The base is one random layer of frozen spheres on the floor covering half of it (the
   heap benchmark snapshot's base covers 0.536).
 """
@@ -116,7 +118,9 @@ def main():
                 variants += [("-sidewalls", True, True), ("-restpour", False, False)]
             for suffix, walls, fall in variants:
                 if scale == "reduced":
-                    lx, ly, zlo = 10.0, 1.0, 4.8
+                    # with side walls the heap is steeper and its top reached the region
+                    # (z >= 4.8) by t = 1.2 s, choking the pour (inflow 58 -> 38 g/s)
+                    lx, ly, zlo = 10.0, 1.0, (10.0 if walls else 4.8)
                     fill, window, sample, every = 6.0, 0.5, 2.0, 1000
                     runtime = ""
                 else:
