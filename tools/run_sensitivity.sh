@@ -13,7 +13,7 @@ start=$(date +%s)
 "$TALUS" run "examples/$name.toml" --out "$RUNS/$name" --no-progress "${flags[@]}"
 echo "$name $(( $(date +%s) - start )) s $(date -Is)" >> "$RUNS/walltimes.txt"
 "$TALUS" analyze "$RUNS/$name"
-"$TALUS" compare "$RUNS"/heap-reduced-88 "$RUNS/$name" --out "$RUNS/compare-pour"
+"$TALUS" compare "$RUNS"/heap-reduced-{73,88} "$RUNS/$name" --out "$RUNS/compare-pour"
 name=heap-paper-88
 flags=(); [ -e "$RUNS/$name/scenario.toml" ] && flags=(--resume)
 start=$(date +%s)
