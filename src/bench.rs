@@ -24,12 +24,16 @@ pub fn heap_snapshot() -> LammpsData {
     LammpsData::parse(name, &text).expect("embedded snapshot parses")
 }
 
+/// The neighbour skin of LAMMPS' `in.bench` (cm).
+pub const BENCH_SKIN: f64 = 0.01;
+
 /// A bed of about `n` particles for the scaling benchmark: the snapshot tiled along its
 /// periodic width as often as needed, then cut at the x below which `n` particles lie
-/// (the cut face flows out over the lengthened box during the run).
-pub fn bed_simulation(n: usize) -> Simulation {
+/// (the cut face flows out over the lengthened box during the run). `skin` as for
+/// [`heap_bench_simulation`].
+pub fn bed_simulation(n: usize, skin: f64) -> Simulation {
     let copies = n.div_ceil(HEAP_SNAPSHOT_PARTICLES).max(1);
-    let mut sim = heap_bench_simulation(copies);
+    let mut sim = heap_bench_simulation(copies, skin);
     let p = &sim.particles;
     let mut xs: Vec<f64> = (0..p.len()).map(|s| p.x[s][0]).collect();
     if n < xs.len() {
@@ -60,9 +64,10 @@ pub const HEAP_SNAPSHOT_PARTICLES: usize = 35_506;
 
 /// `in.bench` as a simulation: the box lengthened to 13 cm in x, periodic in y, frozen
 /// type-1 base, floor and left `wall/gran` walls, the paper's `gran/hertz/history` law,
-/// dt = 1e-5 s, skin 0.01 cm, gravity 981 cm/s^2. `copies_y` tiles the snapshot along its
-/// periodic width to make a bigger bed (1 = the benchmark itself).
-pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
+/// dt = 1e-5 s, gravity 981 cm/s^2, neighbour skin `skin` ([`BENCH_SKIN`] = 0.01 cm is
+/// in.bench's). `copies_y` tiles the snapshot along its periodic width to make a bigger bed
+/// (1 = the benchmark itself).
+pub fn heap_bench_simulation(copies_y: usize, skin: f64) -> Simulation {
     let data = heap_snapshot();
     let law = ContactParams::paper_cgs();
     let ly = data.hi[1] - data.lo[1];
@@ -86,7 +91,7 @@ pub fn heap_bench_simulation(copies_y: usize) -> Simulation {
         ],
         outflow: vec![],
     };
-    let mut cfg = SimConfig::new(domain, ContactTable::uniform(2, law), 1e-5, 0.01);
+    let mut cfg = SimConfig::new(domain, ContactTable::uniform(2, law), 1e-5, skin);
     cfg.gravity = [0.0, 0.0, -981.0];
     let base = particles_from_data(&data, &[1]);
     let max_id = base.iter().map(|p| p.id).max().unwrap_or(0);

@@ -315,23 +315,13 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             sort_every,
             samples,
         }) => {
+            let skin = skin.unwrap_or(talus::bench::BENCH_SKIN);
+            anyhow::ensure!(skin > 0.0, "--skin must be positive");
             let mut sim = match case.as_str() {
-                "heap" => talus::bench::heap_bench_simulation(1),
-                "bed" => talus::bench::bed_simulation(particles),
+                "heap" => talus::bench::heap_bench_simulation(1, skin),
+                "bed" => talus::bench::bed_simulation(particles, skin),
                 other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
             };
-            if let Some(sk) = skin {
-                anyhow::ensure!(sk > 0.0, "--skin must be positive");
-                sim = talus_engine::Simulation::new(
-                    talus_engine::SimConfig {
-                        skin: sk,
-                        ..sim.config.clone()
-                    },
-                    &(0..sim.particles.len())
-                        .map(|s| sim.particles.get(s))
-                        .collect::<Vec<_>>(),
-                );
-            }
             if let Some(se) = sort_every {
                 sim.config.sort_every = se;
             }

@@ -292,7 +292,7 @@ fn insertion_report(
     states: &[InserterState],
     dt: f64,
 ) -> Vec<String> {
-    let mass_unit = s.units.rate_unit().split("_per_").next().unwrap_or("");
+    let mass_unit = s.units.mass_unit();
     let mut out = Vec::new();
     for (spec, ist) in s.inserters.iter().zip(states) {
         let Some(rate) = spec.mass_rate else { continue };

@@ -22,6 +22,13 @@ impl Units {
             Units::Si => 9.81,
         }
     }
+    /// Name of the mass unit.
+    pub fn mass_unit(self) -> &'static str {
+        match self {
+            Units::Cgs => "g",
+            Units::Si => "kg",
+        }
+    }
     /// Name of the mass-rate unit.
     pub fn rate_unit(self) -> &'static str {
         match self {
