@@ -19,6 +19,12 @@ How the presets realise it (the paper does not say more):
   the reduced width, and the mass rate keeps the paper's flux per unit width, R * 10/15.
 - With side walls the heap is steeper, so its pour region sits higher (z = 10 to 14 cm
   instead of 4.8 to 8.8 cm in the reduced box), above the heap's top.
+- Placement: each grain gets up to 1000 random positions in the region before it waits
+  for the next insertion step. With LAMMPS's default of 50 the region saturates near a
+  solid fraction of 0.22: the 11.5 d slit took 57 g/s of the 58.9 and 61.9 g/s asked
+  (the reduced 88 and 93 runs of stop 9); with 1000 every rate is delivered. The side-wall
+  and rest-pour sensitivity presets keep 50 attempts, as they were run (see
+  docs/validation/README.md for their delivered rates).
 - The base is one random layer of frozen spheres on the floor covering half of it (the
   heap benchmark snapshot's base covers 0.536).
 """
@@ -80,7 +86,7 @@ mass_rate = {rate}
 velocity = [0.0, 0.0, {vz}]
 fall_from_top = {fall}
 size = {{ dist = "mono", diameter = 0.1 }}
-seed = 5
+seed = 5{attempts}
 
 [[stages]]
 name = "heap"
@@ -134,6 +140,8 @@ def main():
                        + (", frictional side walls at y = 0 and y = L_y" if walls else ", periodic in y")
                        + ("" if fall else ", grains placed at rest anywhere in the pour region (not fix pour's fall from its top): a sensitivity case")
                        + ".")
+                # the sensitivity presets keep the default 50 attempts they were run with
+                attempts = "" if suffix else "\nattempts = 1000"
                 write(
                     f"examples/{name}.toml",
                     title=f"The paper's {rate} g/s case at {scale} scale (L_x = {lx*10:g} d, L_y = {ly*10:g} d)" + (" with side walls" if walls else "") + ("" if fall else ", grains poured at rest from random heights"),
@@ -145,7 +153,7 @@ def main():
                     periodic="" if walls else 'periodic = ["y"]\n',
                     side="\nside_walls = true" if walls else "",
                     zlo=zlo, zhi=zhi, slit=slit_d / 10.0, rate=round(r, 4), vz=vz,
-                    fill=fill, window=window, sample=sample, sample_every=every, fall="true" if fall else "false",
+                    fill=fill, window=window, sample=sample, sample_every=every, fall="true" if fall else "false", attempts=attempts,
                 )
                 print("wrote", f"examples/{name}.toml")
 
