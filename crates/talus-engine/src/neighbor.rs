@@ -115,7 +115,8 @@ pub struct NeighborList {
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     cell_slots: Vec<u32>,
-    cell_fill: Vec<u32>,
+    /// Per part of the slots, its count and then its next place in each cell (binning).
+    part_counts: Vec<Vec<u32>>,
     binned: Binned,
     chunk_rows: Vec<ChunkRows>,
     chunk_offsets: Vec<(u32, u32)>,
@@ -211,8 +212,9 @@ impl NeighborList {
     pub fn retire_rows(&mut self, particles: &mut Particles) {
         std::mem::swap(&mut self.old_pair_start, &mut self.pair_start);
         std::mem::swap(&mut self.old_partner_id, &mut self.partner_id);
-        self.old_history.clear();
-        self.old_history.extend_from_slice(&self.history);
+        // (the next build writes every entry of `history`, so its old contents may go
+        // anywhere)
+        std::mem::swap(&mut self.old_history, &mut self.history);
         self.old_ghost_rows.clear();
         let rows = self.old_pair_start.len().saturating_sub(1);
         self.old_owner_id.clear();
@@ -345,47 +347,85 @@ impl NeighborList {
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
+        // A counting sort, in parallel over contiguous parts of the slots: each part
+        // counts its slots per cell, a cell's slots go part after part, so every cell
+        // lists its slots in increasing order whatever the number of parts (the result is
+        // the serial sort's).
+        let parts = if n < 16384 {
+            1
+        } else {
+            rayon::current_num_threads().clamp(1, 8)
+        };
+        let per = n.div_ceil(parts).max(1);
+        if self.part_counts.len() < parts {
+            self.part_counts.resize_with(parts, Vec::new);
+        }
+        let cell_of = &self.cell_of;
+        self.part_counts[..parts]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, cnt)| {
+                cnt.clear();
+                cnt.resize(ncell, 0);
+                for &c in &cell_of[(k * per).min(n)..((k + 1) * per).min(n)] {
+                    cnt[c as usize] += 1;
+                }
+            });
+        // part k's first place in cell c: the slots of the cells before c, then those of
+        // the parts before k in c (the counts become these places)
         self.cell_start.clear();
         self.cell_start.resize(ncell + 1, 0);
-        for &c in &self.cell_of {
-            self.cell_start[c as usize + 1] += 1;
-        }
+        let mut total = 0u32;
         for c in 0..ncell {
-            self.cell_start[c + 1] += self.cell_start[c];
+            self.cell_start[c] = total;
+            for cnt in &mut self.part_counts[..parts] {
+                let here = cnt[c];
+                cnt[c] = total;
+                total += here;
+            }
         }
-        self.cell_slots.clear();
+        self.cell_start[ncell] = total;
+        // each part places its slots, with their positions (image shift applied) and
+        // radii in cell order, for a contiguous scan
         self.cell_slots.resize(n, 0);
-        // fill in slot order, so every cell lists its slots in increasing order
-        self.cell_fill.clear();
-        self.cell_fill.extend_from_slice(&self.cell_start[..ncell]);
-        for s in 0..n {
-            let c = self.cell_of[s] as usize;
-            self.cell_slots[self.cell_fill[c] as usize] = s as u32;
-            self.cell_fill[c] += 1;
-        }
-        // positions (image shift applied) and radii in cell order, for a contiguous scan
         let b = &mut self.binned;
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
-            v.clear();
-            v.resize(n, 0.0);
+            v.resize(n + BIN_PAD, 0.0);
         }
-        let slots = &self.cell_slots;
-        b.x.par_iter_mut()
-            .zip(b.y.par_iter_mut())
-            .zip(b.z.par_iter_mut().zip(b.r.par_iter_mut()))
-            .with_min_len(4096)
-            .enumerate()
-            .for_each(|(k, ((bx, by), (bz, br)))| {
-                let s = slots[k] as usize;
-                let (x, sh) = (p.x[s], p.shift[s]);
-                *bx = x[0] + sh[0];
-                *by = x[1] + sh[1];
-                *bz = x[2] + sh[2];
-                *br = p.radius[s];
-            });
+        {
+            let slots = SharedMut::new(&mut self.cell_slots);
+            let (bx, by, bz, br) = (
+                SharedMut::new(&mut b.x),
+                SharedMut::new(&mut b.y),
+                SharedMut::new(&mut b.z),
+                SharedMut::new(&mut b.r),
+            );
+            self.part_counts[..parts]
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(k, place)| {
+                    let first = (k * per).min(n);
+                    let mine = &cell_of[first..((k + 1) * per).min(n)];
+                    for (s, &c) in (first..).zip(mine) {
+                        let c = c as usize;
+                        let at = place[c] as usize;
+                        place[c] += 1;
+                        let (x, sh) = (p.x[s], p.shift[s]);
+                        // SAFETY: the places of the parts and cells are disjoint ranges
+                        // covering 0..n, and each place is taken once.
+                        unsafe {
+                            *slots.get_mut(at) = s as u32;
+                            *bx.get_mut(at) = x[0] + sh[0];
+                            *by.get_mut(at) = x[1] + sh[1];
+                            *bz.get_mut(at) = x[2] + sh[2];
+                            *br.get_mut(at) = p.radius[s];
+                        }
+                    }
+                });
+        }
         // padding read (and masked off) by the vector scan's last group of four
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
-            v.extend_from_slice(&[0.0; BIN_PAD]);
+            v[n..].fill(0.0);
         }
     }
 

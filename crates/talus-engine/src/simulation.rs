@@ -664,9 +664,11 @@ impl Simulation {
         let p = &mut self.particles;
         p.clear_ghosts();
         let dom = &self.config.domain;
-        for s in 0..p.n_local {
-            dom.wrap(&mut p.x[s]);
-        }
+        let n = p.n_local;
+        p.x[..n]
+            .par_iter_mut()
+            .with_min_len(4096)
+            .for_each(|x| dom.wrap(x));
         // outflow regions and requested deletions
         let (mut out_n, mut del_n) = (0u64, 0u64);
         // masses summed in id order, so the total depends neither on the array order nor
@@ -763,11 +765,17 @@ impl Simulation {
         // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
         let dtfrotate = dtf / 0.4;
         let p = &self.particles;
-        self.kick.clear();
-        self.kick.extend((0..p.n_local).map(|i| Kick {
-            linear: dtf / p.mass[i],
-            angular: dtfrotate / (p.radius[i] * p.radius[i] * p.mass[i]),
-        }));
+        self.kick.resize(p.n_local, Kick::default());
+        self.kick
+            .par_iter_mut()
+            .with_min_len(4096)
+            .enumerate()
+            .for_each(|(i, k)| {
+                *k = Kick {
+                    linear: dtf / p.mass[i],
+                    angular: dtfrotate / (p.radius[i] * p.radius[i] * p.mass[i]),
+                }
+            });
     }
 
     /// Rebuilds ghosts and lists from the positions of the last build (restore): the
