@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 TALUS=${1:-target/release/talus}
 RUNS=${RUNS:-runs}
 mkdir -p "$RUNS"
-for case in 88 57 73 93 88-sidewalls; do
+for case in 88 93 73 57 88-sidewalls; do
   name=heap-reduced-$case
   dir=$RUNS/$name
   flags=()
