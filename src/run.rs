@@ -311,7 +311,7 @@ fn insertion_report(
         );
         if short > 0.01 {
             line.push_str(
-                "; warning: the pour region is too full to take this rate (make it taller, or start the grains faster)",
+                "; warning: the pour region is too full to take this rate (raise the inserter's `attempts`, make the region taller, or start the grains faster)",
             );
         }
         out.push(line);

@@ -22,7 +22,8 @@ How the presets realise it (the paper does not say more):
 - Placement: each grain gets up to 1000 random positions in the region before it waits
   for the next insertion step. With LAMMPS's default of 50 the region saturates near a
   solid fraction of 0.22: the 11.5 d slit took 57 g/s of the 58.9 and 61.9 g/s asked
-  (the reduced 88 and 93 runs of stop 9); with 1000 every rate is delivered. The side-wall
+  (the reduced 88 and 93 runs of stop 9); with 1000 the first 0.3 s of the 92.9 g/s
+  preset take the whole rate (tools/pour_capacity.sh: 3.4% short with 50, 0.0% with 1000). The side-wall
   and rest-pour sensitivity presets keep 50 attempts, as they were run (see
   docs/validation/README.md for their delivered rates).
 - The base is one random layer of frozen spheres on the floor covering half of it (the

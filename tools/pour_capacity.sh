@@ -21,6 +21,6 @@ s = re.sub(r'\nname = "[^"]*"\n', f'\nname = "pour-capacity-{attempts}"\n', s, c
 open(out, "w").write(s)
 PY
   echo "attempts = $a:"
-  "$TALUS" run "$tmp/pour-$a.toml" --out "$tmp/run-$a" --no-progress | grep "inserter '"
+  "$TALUS" run "$tmp/pour-$a.toml" --out "$tmp/run-$a" --no-progress 2>&1 | grep "inserter '"
 done
 rm -rf "$tmp"
