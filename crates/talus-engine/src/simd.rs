@@ -19,6 +19,40 @@ pub(crate) fn use_avx2() -> bool {
     })
 }
 
+/// Which vector kernels run: none, AVX2, or the AVX2 kernels compiled with AVX-512 F and
+/// VL (32 vector registers). All give the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Level {
+    /// Scalar code only.
+    Scalar,
+    /// AVX2 kernels.
+    Avx2,
+    /// AVX2 kernels with the AVX-512 F and VL registers.
+    Avx512,
+}
+
+/// The vector level of the pair kernel: [`Level::Scalar`] without AVX2 or with
+/// `TALUS_SCALAR` set, [`Level::Avx2`] without AVX-512 F and VL or with `TALUS_NO_AVX512`
+/// set (switches to check that every level gives the same bits), else [`Level::Avx512`].
+pub(crate) fn level() -> Level {
+    static LEVEL: std::sync::OnceLock<Level> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        if !use_avx2() {
+            return Level::Scalar;
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512vl")
+                && std::env::var_os("TALUS_NO_AVX512").is_none()
+            {
+                return Level::Avx512;
+            }
+        }
+        Level::Avx2
+    })
+}
+
 /// For a 4-bit mask of lanes: the `_mm256_permutevar8x32` indices that move the 64-bit
 /// lanes set in the mask to the front, in order; the same for 32-bit lanes; and the mask
 /// as four bytes 0 or 1 (`bool`s). A compress-store writes all four lanes and advances
