@@ -31,6 +31,16 @@ use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
+/// `v.resize(n, fill)`, with an eighth more capacity than needed when it must grow:
+/// sizes that creep up from build to build (rows, ghosts, pairs in a filling heap) then do
+/// not reallocate at every new maximum, so the step loop does not allocate once settled.
+pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
+    if v.capacity() < n {
+        v.reserve(n + n / 8 - v.len());
+    }
+    v.resize(n, fill);
+}
+
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
 
@@ -92,6 +102,9 @@ fn sort_row(row: &mut [(u64, u32)], scratch: &mut Vec<(u64, u32)>) {
         return;
     }
     scratch.clear();
+    if scratch.capacity() < RANK_SORT_MAX {
+        scratch.reserve(RANK_SORT_MAX);
+    }
     scratch.extend_from_slice(row);
     for a in 0..n {
         let key = scratch[a].0;
@@ -218,8 +231,11 @@ impl NeighborList {
         self.old_ghost_rows.clear();
         let rows = self.old_pair_start.len().saturating_sub(1);
         self.old_owner_id.clear();
-        self.old_owner_id
-            .extend_from_slice(&particles.id[..rows.min(particles.n_slots())]);
+        let ids = &particles.id[..rows.min(particles.n_slots())];
+        if self.old_owner_id.capacity() < ids.len() {
+            self.old_owner_id.reserve(ids.len() + ids.len() / 8);
+        }
+        self.old_owner_id.extend_from_slice(ids);
         for g in particles.n_local..rows.min(particles.n_slots()) {
             if particles.source[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
                 self.old_ghost_rows
@@ -334,7 +350,7 @@ impl NeighborList {
         self.grid_origin = lo;
         self.grid_dims = dims;
         let ncell = dims[0] * dims[1] * dims[2];
-        self.cell_of.resize(n, 0);
+        resize_roomy(&mut self.cell_of, n, 0);
         self.cell_of
             .par_iter_mut()
             .with_min_len(4096)
@@ -366,7 +382,7 @@ impl NeighborList {
             .enumerate()
             .for_each(|(k, cnt)| {
                 cnt.clear();
-                cnt.resize(ncell, 0);
+                resize_roomy(cnt, ncell, 0);
                 for &c in &cell_of[(k * per).min(n)..((k + 1) * per).min(n)] {
                     cnt[c as usize] += 1;
                 }
@@ -374,7 +390,7 @@ impl NeighborList {
         // part k's first place in cell c: the slots of the cells before c, then those of
         // the parts before k in c (the counts become these places)
         self.cell_start.clear();
-        self.cell_start.resize(ncell + 1, 0);
+        resize_roomy(&mut self.cell_start, ncell + 1, 0);
         let mut total = 0u32;
         for c in 0..ncell {
             self.cell_start[c] = total;
@@ -387,10 +403,10 @@ impl NeighborList {
         self.cell_start[ncell] = total;
         // each part places its slots, with their positions (image shift applied) and
         // radii in cell order, for a contiguous scan
-        self.cell_slots.resize(n, 0);
+        resize_roomy(&mut self.cell_slots, n, 0);
         let b = &mut self.binned;
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {
-            v.resize(n + BIN_PAD, 0.0);
+            resize_roomy(v, n + BIN_PAD, 0.0);
         }
         {
             let slots = SharedMut::new(&mut self.cell_slots);
@@ -467,10 +483,15 @@ impl NeighborList {
         };
         let avx2 = crate::simd::use_avx2();
         let skin = self.skin;
+        // every chunk reserves at least 1.2x the last build's mean entries per chunk (and
+        // then a quarter more, see full_rows_chunk): a chunk whose particles change as the
+        // heap flows does not grow its buffer in steps
+        let floor = self.full_slot.len() * 6 / 5 / nchunks.max(1);
         self.chunk_rows[..nchunks]
             .par_iter_mut()
             .enumerate()
             .for_each(|(c, buf)| {
+                buf.most = buf.most.max(floor);
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {
@@ -500,8 +521,8 @@ impl NeighborList {
                 }
                 buf.totals = (t, tp);
             });
-        self.full_start.resize(n + 1, 0);
-        self.pair_start.resize(n + 1, 0);
+        resize_roomy(&mut self.full_start, n + 1, 0);
+        resize_roomy(&mut self.pair_start, n + 1, 0);
         let (mut total, mut total_pairs) = (0u32, 0u32);
         self.chunk_offsets.clear();
         for buf in &self.chunk_rows[..nchunks] {
@@ -537,27 +558,28 @@ impl NeighborList {
                 });
         }
         let (total, total_pairs) = (total as usize, total_pairs as usize);
-        self.full_slot.resize(total, 0);
-        self.full_id.resize(total, 0);
-        self.owner.resize(total_pairs, 0);
-        self.partner.resize(total_pairs, 0);
-        self.partner_id.resize(total_pairs, 0);
-        self.history.resize(total_pairs, ZERO);
-        self.statics.resize(total_pairs, PairStatic::default());
-        self.cut_sq.resize(total_pairs, 0.0);
-        self.ghost.resize(total_pairs, false);
-        self.partner_pos.resize(total_pairs, 0);
+        resize_roomy(&mut self.full_slot, total, 0);
+        resize_roomy(&mut self.full_id, total, 0);
+        resize_roomy(&mut self.owner, total_pairs, 0);
+        resize_roomy(&mut self.partner, total_pairs, 0);
+        resize_roomy(&mut self.partner_id, total_pairs, 0);
+        resize_roomy(&mut self.history, total_pairs, ZERO);
+        resize_roomy(&mut self.statics, total_pairs, PairStatic::default());
+        resize_roomy(&mut self.cut_sq, total_pairs, 0.0);
+        resize_roomy(&mut self.ghost, total_pairs, false);
+        resize_roomy(&mut self.partner_pos, total_pairs, 0);
         // one entry per lower partner of a local; pairs whose partner lives on another
         // process write to a sink of their own after those (nobody reads it here)
         let total_lower = total - total_pairs;
         let remote = p.copy_from[p.n_local..].contains(&NONE);
-        self.lower_force.resize(
+        resize_roomy(
+            &mut self.lower_force,
             total_lower + if remote { total_pairs } else { 0 },
             PairForce::default(),
         );
         // histories carried and force entries of the old layout: anything may be nonzero
         self.pair_live.clear();
-        self.pair_live.resize(total_pairs, true);
+        resize_roomy(&mut self.pair_live, total_pairs, true);
         lap(2, &mut times);
         // 3. rows into place, pairs with their carried histories
         {
@@ -733,7 +755,7 @@ fn full_rows_chunk(
                 );
                 // (four spare entries for the vector scan's compress-stores)
                 if buf.hits.len() < hits + (s1 - s0) + 4 {
-                    buf.hits.resize(hits + (s1 - s0) + 64, 0);
+                    resize_roomy(&mut buf.hits, hits + (s1 - s0) + 64, 0);
                 }
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {

@@ -192,6 +192,8 @@ pub struct Simulation {
     restored: bool,
     order: Vec<u32>,
     scratch: PermuteScratch,
+    /// Which locals stay at a rebuild (outflow and deletions), kept between builds.
+    keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
     touching: TouchingStore,
     chunk_bounds: Vec<usize>,
@@ -230,6 +232,7 @@ impl Simulation {
             restored: false,
             order: Vec::new(),
             scratch: PermuteScratch::default(),
+            keep: Vec::new(),
             chunk_stats: Vec::new(),
             touching: TouchingStore::default(),
             chunk_bounds: Vec::new(),
@@ -678,23 +681,24 @@ impl Simulation {
             self.pending_delete.sort_unstable();
             let pending = &self.pending_delete;
             let (xs, ids, ms) = (&p.x, &p.id, &p.mass);
-            let keep: Vec<bool> = (0..p.n_local)
-                .map(|s| {
-                    if pending.binary_search(&ids[s]).is_ok() {
-                        del_n += 1;
-                        false
-                    } else if dom.outflow.iter().any(|o| o.contains(xs[s])) {
-                        out_n += 1;
-                        gone.push((ids[s], ms[s]));
-                        false
-                    } else {
-                        true
-                    }
-                })
-                .collect();
+            let mut keep = std::mem::take(&mut self.keep);
+            keep.clear();
+            keep.extend((0..p.n_local).map(|s| {
+                if pending.binary_search(&ids[s]).is_ok() {
+                    del_n += 1;
+                    false
+                } else if dom.outflow.iter().any(|o| o.contains(xs[s])) {
+                    out_n += 1;
+                    gone.push((ids[s], ms[s]));
+                    false
+                } else {
+                    true
+                }
+            }));
             if out_n + del_n > 0 {
                 p.retain(|s| keep[s]);
             }
+            self.keep = keep;
             self.pending_delete.clear();
         }
         if let Some(d) = &self.decomp {
@@ -765,7 +769,7 @@ impl Simulation {
         // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
         let dtfrotate = dtf / 0.4;
         let p = &self.particles;
-        self.kick.resize(p.n_local, Kick::default());
+        crate::neighbor::resize_roomy(&mut self.kick, p.n_local, Kick::default());
         self.kick
             .par_iter_mut()
             .with_min_len(4096)
