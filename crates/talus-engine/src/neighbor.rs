@@ -26,20 +26,10 @@
 //! one by partner id.
 
 use crate::particles::{Particles, NONE};
-use crate::shared::SharedMut;
+use crate::shared::{reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
 use std::collections::HashMap;
-
-/// `v.resize(n, fill)`, with an eighth more capacity than needed when it must grow:
-/// sizes that creep up from build to build (rows, ghosts, pairs in a filling heap) then do
-/// not reallocate at every new maximum, so the step loop does not allocate once settled.
-pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
-    if v.capacity() < n {
-        v.reserve(n + n / 8 - v.len());
-    }
-    v.resize(n, fill);
-}
 
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
@@ -83,6 +73,7 @@ struct ChunkRows {
     sort_scratch: Vec<(u64, u32)>,
     higher: Vec<u32>,
     totals: (u32, u32),
+    /// The most entries this chunk has held.
     most: usize,
 }
 
@@ -232,9 +223,7 @@ impl NeighborList {
         let rows = self.old_pair_start.len().saturating_sub(1);
         self.old_owner_id.clear();
         let ids = &particles.id[..rows.min(particles.n_slots())];
-        if self.old_owner_id.capacity() < ids.len() {
-            self.old_owner_id.reserve(ids.len() + ids.len() / 8);
-        }
+        reserve_roomy(&mut self.old_owner_id, ids.len());
         self.old_owner_id.extend_from_slice(ids);
         for g in particles.n_local..rows.min(particles.n_slots()) {
             if particles.source[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
@@ -480,18 +469,15 @@ impl NeighborList {
             cell_slots: &self.cell_slots,
             cell_of: &self.cell_of,
             binned: &self.binned,
+            // 1.5x the last build's mean entries per chunk (see full_rows_chunk)
+            entries_floor: self.full_slot.len() * 3 / 2 / nchunks.max(1),
         };
         let avx2 = crate::simd::use_avx2();
         let skin = self.skin;
-        // every chunk reserves at least 1.2x the last build's mean entries per chunk (and
-        // then a quarter more, see full_rows_chunk): a chunk whose particles change as the
-        // heap flows does not grow its buffer in steps
-        let floor = self.full_slot.len() * 6 / 5 / nchunks.max(1);
         self.chunk_rows[..nchunks]
             .par_iter_mut()
             .enumerate()
             .for_each(|(c, buf)| {
-                buf.most = buf.most.max(floor);
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {
@@ -648,6 +634,8 @@ struct Grid<'a> {
     cell_slots: &'a [u32],
     cell_of: &'a [u32],
     binned: &'a Binned,
+    /// Entries every chunk reserves room for, at least.
+    entries_floor: usize,
 }
 
 /// Entries past the last slot in the [`Binned`] arrays.
@@ -722,8 +710,10 @@ fn full_rows_chunk(
     buf.entries.clear();
     buf.counts.clear();
     // headroom over the largest row set this chunk has held, so that the rows of later
-    // builds (a few more or less) do not allocate
-    let want = buf.most + buf.most / 4;
+    // builds (a few more or less) do not allocate, and at least the grid's floor (from
+    // the mean of all chunks), so that a chunk whose particles change as the heap flows
+    // does not grow its buffer in steps either
+    let want = (buf.most + buf.most / 4).max(grid.entries_floor);
     if buf.entries.capacity() < want {
         buf.entries.reserve(want);
     }

@@ -58,3 +58,35 @@ impl<'a, T> SharedMut<'a, T> {
         self.len
     }
 }
+
+/// Makes room for `n` elements in all, with an eighth more when `v` must grow: sizes that
+/// creep up from neighbour build to build (rows, ghosts, pairs of a filling heap) then do
+/// not reallocate at every new maximum, so the step loop does not allocate once settled.
+pub(crate) fn reserve_roomy<T>(v: &mut Vec<T>, n: usize) {
+    if v.capacity() < n {
+        v.reserve(n + n / 8 - v.len());
+    }
+}
+
+/// `v.resize(n, fill)` after [`reserve_roomy`].
+pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
+    reserve_roomy(v, n);
+    v.resize(n, fill);
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn roomy_growth_leaves_an_eighth_spare() {
+        let mut v: Vec<u32> = Vec::new();
+        super::resize_roomy(&mut v, 800, 7);
+        assert_eq!(v.len(), 800);
+        assert!(v.iter().all(|&x| x == 7));
+        assert!(v.capacity() >= 900);
+        // within the capacity: no reallocation
+        let (cap, ptr) = (v.capacity(), v.as_ptr());
+        super::resize_roomy(&mut v, 890, 1);
+        assert_eq!((v.capacity(), v.as_ptr()), (cap, ptr));
+        assert_eq!(v.len(), 890);
+    }
+}

@@ -769,7 +769,7 @@ impl Simulation {
         // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
         let dtfrotate = dtf / 0.4;
         let p = &self.particles;
-        crate::neighbor::resize_roomy(&mut self.kick, p.n_local, Kick::default());
+        crate::shared::resize_roomy(&mut self.kick, p.n_local, Kick::default());
         self.kick
             .par_iter_mut()
             .with_min_len(4096)
