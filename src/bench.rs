@@ -124,6 +124,9 @@ pub struct BenchResult {
     pub phases: Timers,
     /// Neighbour builds during the timed steps.
     pub builds: u64,
+    /// Checks of the relative rule during the timed steps, those that kept the lists, and
+    /// their seconds.
+    pub checks: (u64, u64, f64),
     /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence).
     pub build_parts: [f64; 5],
     /// Pairs in the half list at the end.
@@ -162,6 +165,8 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         .map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
     let timers0 = sim.timers;
     let builds0 = sim.neighbor.builds;
+    let ck = &sim.skin_check;
+    let checks0 = (ck.checks, ck.kept, ck.seconds);
     let parts0 = sim.neighbor.build_seconds;
     let t1 = Instant::now();
     sim.run(steps / 2);
@@ -181,6 +186,14 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         run_s,
         phases: sim.timers.since(&timers0),
         builds: sim.neighbor.builds - builds0,
+        checks: {
+            let ck = &sim.skin_check;
+            (
+                ck.checks - checks0.0,
+                ck.kept - checks0.1,
+                ck.seconds - checks0.2,
+            )
+        },
         build_parts: std::array::from_fn(|k| sim.neighbor.build_seconds[k] - parts0[k]),
         pairs: sim.neighbor.n_pairs(),
 
@@ -223,6 +236,11 @@ pub fn report(name: &str, r: &BenchResult) -> String {
         s,
         "neighbour builds: {}; pairs in half list: {}; contacts: {}",
         r.builds, r.pairs, r.contacts
+    );
+    let _ = writeln!(
+        s,
+        "neighbour checks (relative rule): {}, {} kept the lists, {:.3} s",
+        r.checks.0, r.checks.1, r.checks.2
     );
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
         let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);

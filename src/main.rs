@@ -98,6 +98,10 @@ enum Command {
         /// Spatial re-sort interval in neighbour builds (default 20; 0 = never)
         #[arg(long)]
         sort_every: Option<u64>,
+        /// When lists are rebuilt: `relative` (default) or `lammps` (LAMMPS' schedule:
+        /// any particle moved half the skin)
+        #[arg(long, value_parser = ["relative", "lammps"])]
+        check: Option<String>,
         /// Also time writing this many analysis samples of the state (the cost of sampling)
         #[arg(long)]
         samples: Option<usize>,
@@ -313,6 +317,7 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             particles,
             skin,
             sort_every,
+            check,
             samples,
         }) => {
             let skin = skin.unwrap_or(talus::bench::BENCH_SKIN);
@@ -324,6 +329,9 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             };
             if let Some(se) = sort_every {
                 sim.config.sort_every = se;
+            }
+            if check.as_deref() == Some("lammps") {
+                sim.config.neighbor_check = talus_engine::NeighborCheck::Lammps;
             }
             let mut sim = talus::bench::distribute(sim, comm.clone());
             if let Some(k) = samples {

@@ -3,6 +3,10 @@
 //! rest the normal stress at depth z_p is the weight of the material above per unit area,
 //! g times the integral of rho_b = phi rho_p above z_p (phi measured by the analysis): it
 //! must hold within 2% in every bin below the top one. Takes about 15 s in release mode.
+//!
+//! A settled bed still rings: the contact force across a plane swings by about 15% of the
+//! weight above with a period near 0.02 s (measured on this bed after 0.6 s of settling),
+//! so the stresses are averaged over 0.1 s (40 samples, five periods).
 
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -60,7 +64,7 @@ max_time = 0.6
 
 [[stages]]
 name = "sample"
-max_time = 0.05
+max_time = 0.1
 sample = true
 
 [output]
@@ -68,7 +72,7 @@ thermo_every = 2000
 checkpoint_every = 0
 dump_every = 0
 vtu_every = 0
-sample_every = 500
+sample_every = 250
 "#;
 
 fn profiles(dir: &Path) -> Vec<std::collections::HashMap<String, f64>> {
@@ -172,7 +176,9 @@ fn settled_bed_carries_its_weight() {
         );
         checked += 1;
     }
-    assert!(checked >= 8, "only {checked} bins checked");
+    // (the fitted surface of so small a bed tilts by up to a degree, which takes the
+    // deeper bins of a region as long as the box partly out of it: they are not valid)
+    assert!(checked >= 5, "only {checked} bins checked");
     assert!(
         (s.cauchy.sigma_zz_slope_ratio - 1.0).abs() < 0.03,
         "{:?}",

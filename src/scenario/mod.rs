@@ -710,6 +710,9 @@ impl Loaded {
         if let Some(se) = s.time.sort_every {
             config.sort_every = se;
         }
+        if let Some(nc) = s.time.neighbor_check {
+            config.neighbor_check = nc;
+        }
         Resolved {
             config,
             materials: s.materials.iter().map(|m| m.name.clone()).collect(),
@@ -780,6 +783,27 @@ max_time = 0.01
         let p = problems(&t);
         assert!(
             p.starts_with("s.toml:22:1: laws.default.friction: unknown field `friction`"),
+            "{p}"
+        );
+    }
+
+    #[test]
+    fn neighbor_check_is_read_and_checked() {
+        let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-5\nneighbor_check = \"lammps\"");
+        let l = load_str(Path::new("s.toml"), &t).unwrap();
+        assert_eq!(
+            l.resolve().config.neighbor_check,
+            talus_engine::NeighborCheck::Lammps
+        );
+        let r = load_str(Path::new("s.toml"), MINIMAL).unwrap().resolve();
+        assert_eq!(
+            r.config.neighbor_check,
+            talus_engine::NeighborCheck::Relative
+        );
+        let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-5\nneighbor_check = \"often\"");
+        let p = problems(&t);
+        assert!(
+            p.starts_with("s.toml:14:18: time.neighbor_check: unknown variant `often`"),
             "{p}"
         );
     }

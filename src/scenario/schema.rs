@@ -188,6 +188,8 @@ pub struct TimeSpec {
     pub gravity: Option<[f64; 3]>,
     /// Re-sort particles in space every this many neighbour builds (default 20, 0 = never).
     pub sort_every: Option<u64>,
+    /// When the neighbour lists are rebuilt: `"relative"` (default) or `"lammps"`.
+    pub neighbor_check: Option<talus_engine::NeighborCheck>,
 }
 
 /// A material.

@@ -22,6 +22,7 @@ pub mod query;
 mod shared;
 mod simd;
 pub mod simulation;
+pub mod skin_check;
 pub mod timers;
 pub mod vec3;
 pub mod wall;
@@ -35,5 +36,6 @@ pub use query::{Contact, GlobalView, ParticleRecord};
 pub use simulation::{
     BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats,
 };
+pub use skin_check::NeighborCheck;
 pub use timers::Timers;
 pub use wall::{Wall, WallSide};

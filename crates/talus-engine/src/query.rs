@@ -56,21 +56,29 @@ impl Simulation {
                 if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > p.radius[i] * p.radius[i] {
                     continue;
                 }
-                // recompute the wall force without touching the history
-                let mut h = p.wall_history[i * p.n_walls + w];
-                let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
-                wall.apply(
-                    p.x[i],
-                    p.v[i],
-                    p.omega[i],
-                    p.radius[i],
-                    p.mass[i],
-                    &mut h,
-                    &mut f,
-                    &mut t,
-                    false,
-                    self.config.dt,
-                );
+                // the force of the last evaluation; after a restore (before any) the force
+                // recomputed without touching the history, from the velocities at the end
+                // of the step instead of the half-step ones the evaluation used
+                let k = i * p.n_walls + w;
+                let f = if self.wall_force_fresh && k < self.wall_force.len() {
+                    self.wall_force[k]
+                } else {
+                    let mut h = p.wall_history[k];
+                    let (mut f, mut t) = ([0.0; 3], [0.0; 3]);
+                    wall.apply(
+                        p.x[i],
+                        p.v[i],
+                        p.omega[i],
+                        p.radius[i],
+                        p.mass[i],
+                        &mut h,
+                        &mut f,
+                        &mut t,
+                        false,
+                        self.config.dt,
+                    );
+                    f
+                };
                 out.push(Contact {
                     a: p.id[i],
                     b: None,

@@ -24,6 +24,7 @@ use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingShared, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
+use crate::skin_check::{NeighborCheck, SkinCheck};
 use crate::timers::{Phase, Timers};
 use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
@@ -79,6 +80,9 @@ pub struct SimConfig {
     pub sort_every: u64,
     /// A contact overlap above this fraction of the smaller diameter is a blow-up.
     pub max_overlap_fraction: f64,
+    /// When the neighbour lists are rebuilt ([`crate::skin_check`]).
+    #[serde(default)]
+    pub neighbor_check: NeighborCheck,
 }
 
 impl SimConfig {
@@ -92,6 +96,7 @@ impl SimConfig {
             skin,
             sort_every: 20,
             max_overlap_fraction: 0.5,
+            neighbor_check: NeighborCheck::default(),
         }
     }
 }
@@ -200,6 +205,13 @@ pub struct Simulation {
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
+    /// The lattice of [`NeighborCheck::Relative`] and its counts.
+    pub skin_check: SkinCheck,
+    /// Force of each wall on each local touching it in the last force evaluation
+    /// (`n_walls` per local; entries of walls not touched are stale).
+    pub(crate) wall_force: Vec<Vec3>,
+    /// Whether `wall_force` belongs to the current state (not after a restore).
+    pub(crate) wall_force_fresh: bool,
 }
 
 /// Per-particle half-step factors of `fix nve/sphere`, `dt/2 / m` and
@@ -238,6 +250,9 @@ impl Simulation {
             chunk_bounds: Vec::new(),
             decomp: None,
             kick: Vec::new(),
+            skin_check: SkinCheck::default(),
+            wall_force: Vec::new(),
+            wall_force_fresh: false,
         };
         sim.particles.reserve(particles.len());
         for p in particles {
@@ -493,14 +508,25 @@ impl Simulation {
         let moved = self.initial_integrate();
         let t1 = self.timers.lap(Phase::Integrate, t0);
         let half_skin = 0.5 * self.config.skin;
-        let mut want = moved > half_skin * half_skin
-            || !self.pending_insert.is_empty()
+        let forced = !self.pending_insert.is_empty()
             || !self.pending_delete.is_empty()
             || std::mem::take(&mut self.rebuild_requested);
+        // one collective: the largest displacement anywhere, infinite when any process
+        // must rebuild for another reason
+        let mut moved = if forced { f64::INFINITY } else { moved };
         if let Some(d) = &mut self.decomp {
             let c = Instant::now();
-            want = d.comm.any(want);
+            moved = d.comm.max_f64(moved);
             d.comm_seconds += c.elapsed().as_secs_f64();
+        }
+        let mut want = moved > half_skin * half_skin;
+        let mut t1 = t1;
+        if want && moved.is_finite() && self.config.neighbor_check == NeighborCheck::Relative {
+            let n = self.particles.n_local;
+            let p = &self.particles;
+            let comm = self.decomp.as_ref().map(|d| &*d.comm);
+            want = !self.skin_check.lists_hold(&p.x[..n], moved, comm);
+            t1 = self.timers.lap(Phase::Neighbor, t1);
         }
         let t2 = if want {
             self.rebuild();
@@ -761,6 +787,13 @@ impl Simulation {
             .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
+        self.skin_check.at_build(
+            &self.config.domain,
+            &p.x_at_build[..n],
+            self.r_max,
+            self.config.skin,
+            self.decomp.as_ref().map(|d| (d.axis, d.cuts.as_slice())),
+        );
         self.refresh_kick();
     }
 
@@ -800,6 +833,13 @@ impl Simulation {
             .build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
+        self.skin_check.at_build(
+            &self.config.domain,
+            &p.x_at_build[..n],
+            self.r_max,
+            self.config.skin,
+            self.decomp.as_ref().map(|d| (d.axis, d.cuts.as_slice())),
+        );
         if let Some(d) = &mut self.decomp {
             d.update_ghosts(p);
         }
@@ -926,6 +966,8 @@ impl Simulation {
         let nw = walls.len();
         let g = self.config.gravity;
         let wall_history = SharedMut::new(&mut p.wall_history);
+        crate::shared::resize_roomy(&mut self.wall_force, n * nw, ZERO);
+        let wall_force = SharedMut::new(&mut self.wall_force);
         let view = WallView {
             radius,
             mass: &p.mass,
@@ -941,8 +983,9 @@ impl Simulation {
             .enumerate()
             .map(|(c, (fc, tc))| {
                 // SAFETY: chunk c owns the wall histories of its particles only.
-                let wh = unsafe { wall_history.range(c * CHUNK * nw, (c * CHUNK + fc.len()) * nw) };
-                body_forces_chunk(c * CHUNK, &view, walls, g, wh, fc, tc, update, dt)
+                let (a, b) = (c * CHUNK * nw, (c * CHUNK + fc.len()) * nw);
+                let (wh, wf) = unsafe { (wall_history.range(a, b), wall_force.range(a, b)) };
+                body_forces_chunk(c * CHUNK, &view, walls, g, wh, wf, fc, tc, update, dt)
             })
             .reduce(
                 || (0.0, (u64::MAX, u64::MAX), None),
@@ -959,6 +1002,7 @@ impl Simulation {
         worse_overlap(&mut stats, frac, ids);
         stats.nonfinite = nonfinite;
         self.stats = stats;
+        self.wall_force_fresh = true;
         self.timers.lap(Phase::Walls, t2)
     }
 
@@ -1347,6 +1391,7 @@ fn body_forces_chunk(
     walls: &[crate::wall::Wall],
     g: Vec3,
     wh: &mut [Vec3],
+    wf: &mut [Vec3],
     fc: &mut [Vec3],
     tc: &mut [Vec3],
     update: bool,
@@ -1372,7 +1417,7 @@ fn body_forces_chunk(
         &p.omega[r.clone()],
         &p.id[r],
     );
-    let (tc, wh) = (&mut tc[..n], &mut wh[..n * nw]);
+    let (tc, wh, wf) = (&mut tc[..n], &mut wh[..n * nw], &mut wf[..n * nw]);
     for k in 0..n {
         if frozen[k] {
             fc[k] = ZERO;
@@ -1382,9 +1427,10 @@ fn body_forces_chunk(
         let (m, ri) = (mass[k], radius[k]);
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-        for (wall, h) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]) {
-            let ov = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt);
+        for (w, (wall, h)) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]).enumerate() {
+            let (ov, fw) = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt);
             if ov > 0.0 {
+                wf[k * nw + w] = fw;
                 worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
             }
         }

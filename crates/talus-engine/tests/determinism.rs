@@ -4,18 +4,22 @@
 
 mod common;
 use common::*;
-use talus_engine::{ParticleInit, Simulation};
+use talus_engine::{NeighborCheck, ParticleInit, Simulation};
 use talus_formats::lammps::LammpsData;
 
+/// Fixture (c) under the default rebuild rule (the relative one; the LAMMPS fixtures'
+/// common set-up picks LAMMPS' rule).
 fn settle(periodic: bool) -> Simulation {
     let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
-    simulation(
+    let mut sim = simulation(
         &data,
         &[1],
         [periodic, periodic, false],
         vec![floor()],
         true,
-    )
+    );
+    sim.config.neighbor_check = NeighborCheck::default();
+    sim
 }
 
 fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {

@@ -11,7 +11,9 @@ use talus_formats::lammps::LammpsData;
 /// Fixture (c) with its x axis made non-periodic (walls of the box) so it can be cut.
 fn settle_config() -> (SimConfig, Vec<talus_engine::ParticleInit>) {
     let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
-    let sim = simulation(&data, &[1], [false, true, false], vec![floor()], true);
+    let mut sim = simulation(&data, &[1], [false, true, false], vec![floor()], true);
+    // the default rule, whose check merges the boxes of all ranks
+    sim.config.neighbor_check = talus_engine::NeighborCheck::default();
     let parts: Vec<_> = (0..sim.particles.len())
         .map(|s| sim.particles.get(s))
         .collect();

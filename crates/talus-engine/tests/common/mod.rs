@@ -5,7 +5,8 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use talus_engine::{
-    ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Wall, WallSide,
+    ContactParams, ContactTable, Domain, NeighborCheck, ParticleInit, SimConfig, Simulation, Wall,
+    WallSide,
 };
 use talus_formats::lammps::{read_dump, DumpFrame, LammpsData};
 
@@ -63,6 +64,9 @@ pub fn simulation(
     };
     let table = ContactTable::uniform(data.n_types.max(1), ContactParams::paper_cgs());
     let mut cfg = SimConfig::new(domain, table, 1e-5, 0.01);
+    // LAMMPS' rebuild schedule, so that positions are wrapped into the periodic box at the
+    // same steps as in the dumps
+    cfg.neighbor_check = NeighborCheck::Lammps;
     if gravity {
         cfg.gravity = [0.0, 0.0, -981.0];
     }

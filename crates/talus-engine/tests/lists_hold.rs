@@ -1,0 +1,138 @@
+//! The neighbour lists hold every contact under both rebuild rules: a stream of fast
+//! spheres shot into a bed thrown up against it, across periodic sides, is checked against a
+//! brute-force search of all pairs at every step. The relative rule must also rebuild less
+//! often than LAMMPS' rule there (the stream moves together).
+
+use talus_engine::{
+    ContactParams, ContactTable, Domain, NeighborCheck, ParticleInit, SimConfig, Simulation, Wall,
+    WallSide,
+};
+
+const R: f64 = 0.05;
+
+/// A bed of 300 spheres on a floor in a 1 x 1 cm periodic column thrown up at 100 cm/s
+/// and 100 spheres above it falling at 150 cm/s, tilted so that they cross the periodic
+/// sides: pairs close at 250 cm/s, where a rule that only bounded each displacement by the
+/// skin would miss contacts.
+fn stream(check: NeighborCheck) -> Simulation {
+    let domain = Domain {
+        lo: [0.0, 0.0, 0.0],
+        hi: [1.0, 1.0, 3.0],
+        periodic: [true, true, false],
+        walls: vec![Wall {
+            axis: 2,
+            position: 0.0,
+            side: WallSide::Above,
+            params: ContactParams::paper_cgs(),
+        }],
+        outflow: vec![],
+    };
+    let table = ContactTable::uniform(1, ContactParams::paper_cgs());
+    let mut cfg = SimConfig::new(domain, table, 1e-5, 0.01);
+    cfg.gravity = [0.0, 0.0, -981.0];
+    cfg.neighbor_check = check;
+    let mut parts = Vec::new();
+    let mut rng = 12345u64;
+    let mut next = || {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mass = ParticleInit::lammps_mass(R, 2.5);
+    for k in 0..400u64 {
+        // a loose lattice of pitch 0.105 cm (10 x 10 per layer) with a little jitter
+        let (i, j, l) = (k % 10, (k / 10) % 10, k / 100);
+        let falling = l == 3;
+        let z = if falling {
+            1.2
+        } else {
+            0.06 + 0.105 * l as f64
+        };
+        parts.push(ParticleInit {
+            id: k + 1,
+            kind: 0,
+            radius: R,
+            mass,
+            x: [
+                0.05 + 0.1 * i as f64 + 0.002 * next(),
+                0.05 + 0.1 * j as f64 + 0.002 * next(),
+                z + 0.002 * next(),
+            ],
+            v: if falling {
+                [40.0, 25.0, -150.0 + next()]
+            } else {
+                [next() - 0.5, next() - 0.5, 100.0]
+            },
+            omega: [0.0; 3],
+            frozen: false,
+        });
+    }
+    Simulation::new(cfg, &parts)
+}
+
+/// Pairs in contact by brute force (minimum image on the periodic axes), by id.
+#[allow(clippy::needless_range_loop)] // one axis of several arrays
+fn touching(sim: &Simulation) -> Vec<(u64, u64)> {
+    let p = &sim.particles;
+    let dom = &sim.config.domain;
+    let len = dom.length();
+    let mut out = Vec::new();
+    for a in 0..p.n_local {
+        for b in a + 1..p.n_local {
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                let mut d = p.x[a][k] - p.x[b][k];
+                if dom.periodic[k] {
+                    d -= len[k] * (d / len[k]).round();
+                }
+                d2 += d * d;
+            }
+            let cut = p.radius[a] + p.radius[b];
+            if d2 < cut * cut {
+                let (i, j) = (p.id[a].min(p.id[b]), p.id[a].max(p.id[b]));
+                out.push((i, j));
+            }
+        }
+    }
+    out
+}
+
+/// Whether the half list has pair `(i, j)` (`i < j`, owned by `i`).
+fn listed(sim: &Simulation, i: u64, j: u64) -> bool {
+    let nl = &sim.neighbor;
+    let s = sim.particles.slot_of(i).expect("local");
+    (nl.pair_start[s] as usize..nl.pair_start[s + 1] as usize).any(|q| nl.partner_id[q] == j)
+}
+
+fn run(check: NeighborCheck) -> (u64, usize) {
+    let mut sim = stream(check);
+    sim.setup();
+    let mut contacts = 0;
+    for step in 1..=700 {
+        sim.step();
+        let t = touching(&sim);
+        for &(i, j) in &t {
+            assert!(
+                listed(&sim, i, j),
+                "{check:?} step {step}: contact {i}-{j} not listed"
+            );
+        }
+        contacts += t.len();
+    }
+    assert!(sim.blow_up().is_none());
+    (sim.neighbor.builds, contacts)
+}
+
+#[test]
+fn every_contact_is_listed_under_both_rules() {
+    let (lammps_builds, lammps_contacts) = run(NeighborCheck::Lammps);
+    let (relative_builds, relative_contacts) = run(NeighborCheck::Relative);
+    eprintln!(
+        "builds: LAMMPS rule {lammps_builds}, relative rule {relative_builds}; contacts summed \
+         over the steps: {lammps_contacts}, {relative_contacts}"
+    );
+    // the stream hits the bed: there were contacts to miss
+    assert!(lammps_contacts > 100_000);
+    assert!(relative_builds < lammps_builds);
+}
