@@ -26,7 +26,7 @@
 //! one by partner id.
 
 use crate::particles::{Particles, NONE};
-use crate::shared::{reserve_roomy, resize_roomy, SharedMut};
+use crate::shared::{cell_index, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -347,8 +347,7 @@ impl NeighborList {
             .for_each(|(s, out)| {
                 let mut idx = [0usize; 3];
                 for a in 0..3 {
-                    let c = ((p.x[s][a] + p.shift[s][a] - lo[a]) / cell).floor();
-                    idx[a] = (c.max(0.0) as usize).min(dims[a] - 1);
+                    idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) / cell, dims[a]);
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
@@ -472,7 +471,7 @@ impl NeighborList {
             // 1.5x the last build's mean entries per chunk (see full_rows_chunk)
             entries_floor: self.full_slot.len() * 3 / 2 / nchunks.max(1),
         };
-        let avx2 = crate::simd::use_avx2();
+        let level = crate::simd::level();
         let skin = self.skin;
         self.chunk_rows[..nchunks]
             .par_iter_mut()
@@ -480,11 +479,17 @@ impl NeighborList {
             .for_each(|(c, buf)| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: the CPU has AVX2 (checked at run time).
-                    return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) };
+                match level {
+                    // SAFETY: the CPU has the features (checked at run time).
+                    crate::simd::Level::Avx512 => {
+                        return unsafe { full_rows_chunk_avx512(p, &grid, skin, range, buf) }
+                    }
+                    crate::simd::Level::Avx2 => {
+                        return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) }
+                    }
+                    crate::simd::Level::Scalar => {}
                 }
-                full_rows_chunk(p, &grid, skin, range, buf, false)
+                full_rows_chunk(p, &grid, skin, range, buf, Scan::Scalar)
             });
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row):
@@ -662,7 +667,28 @@ unsafe fn full_rows_chunk_avx2(
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
 ) {
-    full_rows_chunk(p, grid, skin, range, buf, true)
+    full_rows_chunk(p, grid, skin, range, buf, Scan::Avx2)
+}
+
+/// [`full_rows_chunk`] with the AVX-512 candidate test ([`scan_avx512`]; same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl")]
+unsafe fn full_rows_chunk_avx512(
+    p: &Particles,
+    grid: &Grid,
+    skin: f64,
+    range: std::ops::Range<usize>,
+    buf: &mut ChunkRows,
+) {
+    full_rows_chunk(p, grid, skin, range, buf, Scan::Avx512)
+}
+
+/// Which candidate test [`full_rows_chunk`] runs.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Scan {
+    Scalar,
+    Avx2,
+    Avx512,
 }
 
 struct RowsOut<'a> {
@@ -703,7 +729,7 @@ fn full_rows_chunk(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
-    avx2: bool,
+    scan: Scan,
 ) {
     let dims = grid.dims;
     let b = grid.binned;
@@ -748,10 +774,18 @@ fn full_rows_chunk(
                     resize_roomy(&mut buf.hits, hits + (s1 - s0) + 64, 0);
                 }
                 #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: AVX2 checked by the caller; room for the hits reserved above.
-                    hits = unsafe { scan_avx2(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
-                    continue;
+                match scan {
+                    // SAFETY: the features checked by the caller; room for the hits
+                    // reserved above.
+                    Scan::Avx512 => {
+                        hits = unsafe { scan_avx512(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
+                        continue;
+                    }
+                    Scan::Avx2 => {
+                        hits = unsafe { scan_avx2(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
+                        continue;
+                    }
+                    Scan::Scalar => {}
                 }
                 let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
                 for k in 0..bx.len() {
@@ -836,6 +870,67 @@ unsafe fn scan_avx2(
         let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), lanes);
         n += crate::simd::compress_store_u32(hits.as_mut_ptr().add(n), idx, bits);
         k += 4;
+    }
+    n
+}
+
+/// [`scan_avx2`] eight at a time in AVX-512 lanes, with masked loads (nothing past `s1`
+/// is read) and the hits' indices compress-stored from the comparison's mask.
+///
+/// # Safety
+/// AVX-512 F and VL; `hits` must have room for `n + (s1 - s0)` entries; `s1 <= ` the
+/// number of binned slots.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2,avx512f,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn scan_avx512(
+    xi: Vec3,
+    ri: f64,
+    skin: f64,
+    b: &Binned,
+    s0: usize,
+    s1: usize,
+    hits: &mut [u32],
+    mut n: usize,
+) -> usize {
+    use std::arch::x86_64::*;
+    debug_assert!(hits.len() >= n + (s1 - s0) && b.x.len() >= s1);
+    let (x, y, z) = (
+        _mm512_set1_pd(xi[0]),
+        _mm512_set1_pd(xi[1]),
+        _mm512_set1_pd(xi[2]),
+    );
+    let (r, sk, margin) = (
+        _mm512_set1_pd(ri),
+        _mm512_set1_pd(skin),
+        _mm512_set1_pd(CUT_MARGIN),
+    );
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let mut k = s0;
+    while k < s1 {
+        let left = s1 - k;
+        let m: __mmask8 = if left >= 8 { 0xff } else { (1u8 << left) - 1 };
+        let dx = _mm512_sub_pd(x, _mm512_maskz_loadu_pd(m, b.x.as_ptr().add(k)));
+        let dy = _mm512_sub_pd(y, _mm512_maskz_loadu_pd(m, b.y.as_ptr().add(k)));
+        let dz = _mm512_sub_pd(z, _mm512_maskz_loadu_pd(m, b.z.as_ptr().add(k)));
+        let cut = _mm512_add_pd(
+            _mm512_add_pd(r, _mm512_maskz_loadu_pd(m, b.r.as_ptr().add(k))),
+            sk,
+        );
+        let d2 = _mm512_add_pd(
+            _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+            _mm512_mul_pd(dz, dz),
+        );
+        let hit = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(
+            m,
+            d2,
+            _mm512_mul_pd(_mm512_mul_pd(cut, cut), margin),
+        );
+        let idx = _mm256_add_epi32(_mm256_set1_epi32(k as i32), lanes);
+        _mm256_mask_compressstoreu_epi32(hits.as_mut_ptr().add(n) as *mut _, hit, idx);
+        n += hit.count_ones() as usize;
+        k += 8;
     }
     n
 }

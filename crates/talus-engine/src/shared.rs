@@ -74,8 +74,47 @@ pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
     v.resize(n, fill);
 }
 
+/// `floor(c)` clamped to `0..n` as an index (`0` for NaN): `(c.floor().max(0.0) as
+/// usize).min(n - 1)` without `floor`, which is a call into the C library on CPUs the
+/// default target does not assume SSE4.1 of (and binning calls it for every particle).
+#[inline(always)]
+pub(crate) fn cell_index(c: f64, n: usize) -> usize {
+    if !(c >= 0.0) {
+        0
+    } else {
+        // truncation is the floor of a non-negative number; `as` saturates at +inf
+        (c as usize).min(n - 1)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn cell_index_is_the_clamped_floor() {
+        for &c in &[
+            -3.5,
+            -1.0,
+            -1e-300,
+            -0.0,
+            0.0,
+            1e-300,
+            0.5,
+            0.999999,
+            1.0,
+            2.5,
+            6.99,
+            7.0,
+            7.5,
+            1e30,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ] {
+            let want = (c.floor().max(0.0) as usize).min(7);
+            assert_eq!(super::cell_index(c, 8), want, "{c}");
+        }
+    }
+
     #[test]
     fn roomy_growth_leaves_an_eighth_spare() {
         let mut v: Vec<u32> = Vec::new();

@@ -25,7 +25,7 @@
 
 use crate::comm::{Comm, Reader, Writer};
 use crate::domain::Domain;
-use crate::shared::{resize_roomy, SharedMut};
+use crate::shared::{cell_index, resize_roomy, SharedMut};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -169,33 +169,30 @@ impl SkinCheck {
             .for_each(|(out, x)| {
                 let mut idx = [0usize; 3];
                 for a in 0..3 {
-                    let c = ((x[a] - lo[a]) / pitch[a]).floor();
                     // (outside a bounded axis: the edge cell, which only merges more
                     // displacements into its box)
-                    idx[a] = if c.is_finite() {
-                        (c.max(0.0) as usize).min(dims[a] - 1)
-                    } else {
-                        0
-                    };
+                    idx[a] = cell_index((x[a] - lo[a]) / pitch[a], dims[a]);
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
-        // empty boxes everywhere but where the next check writes
-        if self.boxes.len() != ncell {
-            self.boxes.clear();
-            self.boxes.resize(ncell, EMPTY);
-        } else {
-            for &c in self.used.iter().chain(&self.merged) {
-                self.boxes[c as usize] = EMPTY;
-            }
-        }
-        self.merged.clear();
         // the locals by cell (a counting sort)
         self.count.clear();
         resize_roomy(&mut self.count, ncell, 0);
         for &c in &self.cell {
             self.count[c as usize] += 1;
         }
+        // empty boxes everywhere but in the cells used now, which every check writes first
+        if self.boxes.len() != ncell {
+            self.boxes.clear();
+            self.boxes.resize(ncell, EMPTY);
+        } else {
+            for &c in self.used.iter().chain(&self.merged) {
+                if self.count[c as usize] == 0 {
+                    self.boxes[c as usize] = EMPTY;
+                }
+            }
+        }
+        self.merged.clear();
         self.used.clear();
         self.first.clear();
         let mut total = 0u32;
