@@ -79,11 +79,11 @@ pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
 /// default target does not assume SSE4.1 of (and binning calls it for every particle).
 #[inline(always)]
 pub(crate) fn cell_index(c: f64, n: usize) -> usize {
-    if !(c >= 0.0) {
-        0
-    } else {
+    if c >= 0.0 {
         // truncation is the floor of a non-negative number; `as` saturates at +inf
         (c as usize).min(n - 1)
+    } else {
+        0
     }
 }
 
