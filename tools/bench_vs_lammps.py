@@ -31,6 +31,7 @@ def main():
     ap.add_argument("--talus", default=os.path.join(ROOT, "target", "release", "talus"))
     ap.add_argument("--skip-lammps", action="store_true")
     ap.add_argument("--skin", type=float, help="also time Talus on 2 threads with this skin")
+    ap.add_argument("--lammps-rule", action="store_true", help="also time Talus on 2 threads with LAMMPS' rebuild rule (--check lammps)")
     ap.add_argument("--talus-mpi", help="also time this (mpi-feature) Talus on 1 and 2 MPI ranks, 1 thread each")
     a = ap.parse_args()
     tmp = tempfile.mkdtemp()
@@ -46,6 +47,8 @@ def main():
         ("Talus 1 thread", [a.talus, "--threads", "1", "bench", "heap"]),
         ("Talus 2 threads", [a.talus, "--threads", "2", "bench", "heap"]),
     ]
+    if a.lammps_rule:
+        configs.append(("Talus 2 threads LAMMPS rule", [a.talus, "--threads", "2", "bench", "heap", "--check", "lammps"]))
     if a.skin:
         configs.append((f"Talus 2 threads skin {a.skin}", [a.talus, "--threads", "2", "bench", "heap", "--skin", str(a.skin)]))
     if a.talus_mpi:
@@ -58,7 +61,7 @@ def main():
         for name, cmd in configs:
             dt, out = timed(cmd, tmp)
             times[name].append(dt)
-            print(f"{name:16s} run {r + 1}: {dt:7.2f} s", flush=True)
+            print(f"{name:28s} run {r + 1}: {dt:7.2f} s", flush=True)
             if name.startswith("Talus") and out.strip():
                 extra[name] = out
             else:
@@ -69,7 +72,7 @@ def main():
     print("\nmedians (whole process), particle-steps per second:")
     med = {k: statistics.median(v) for k, v in times.items()}
     for k, v in med.items():
-        print(f"  {k:16s} {v:7.2f} s  {N * STEPS / v:.3e}")
+        print(f"  {k:28s} {v:7.2f} s  {N * STEPS / v:.3e}")
     def ratio(a_, b_):
         if a_ in med and b_ in med:
             print(f"  {a_} / {b_} speed: {med[b_] / med[a_]:.2f}x")
@@ -78,6 +81,8 @@ def main():
     ratio("Talus 1 thread", "LAMMPS 1 rank")
     ratio("Talus 2 threads", "Talus 1 thread")
     ratio("LAMMPS 2 ranks", "LAMMPS 1 rank")
+    if a.lammps_rule:
+        ratio("Talus 2 threads LAMMPS rule", "LAMMPS 2 ranks")
     if a.skin:
         ratio(f"Talus 2 threads skin {a.skin}", "LAMMPS 2 ranks")
     if a.talus_mpi:
@@ -85,7 +90,7 @@ def main():
         ratio("Talus MPI 1 rank", "LAMMPS 1 rank")
         ratio("Talus MPI 2 ranks", "Talus MPI 1 rank")
     for k, v in extra.items():
-        last = [l for l in v.splitlines() if "kinetic" in l or "checksum" in l or "phases" in l]
+        last = [l for l in v.splitlines() if "kinetic" in l or "checksum" in l or "phases" in l or "builds" in l]
         print(f"{k}: " + " | ".join(last))
 
 

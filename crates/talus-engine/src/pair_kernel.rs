@@ -27,6 +27,9 @@ use crate::shared::SharedMut;
 use crate::simulation::{worse_overlap, ContactTable, StepStats};
 use crate::vec3::{Vec3, ZERO};
 
+/// How many touching pairs ahead pass 2 prefetches partner states.
+const AHEAD: usize = 8;
+
 /// The pair lists the kernel reads.
 pub(crate) struct Rows<'a> {
     pub pair_start: &'a [u32],

@@ -156,6 +156,19 @@ simd_fn! {
                 }
                 LawLanes::new(c)
             };
+            // the partners of a later group are fetched meanwhile (their states are
+            // scattered over memory, which the gathers would otherwise wait for)
+            if m + AHEAD + 4 <= n_touch {
+                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                for l in m + AHEAD..m + AHEAD + 4 {
+                    let j = *t.j.get_unchecked(l) as usize;
+                    _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
+                    let q = *t.q.get_unchecked(l) as usize;
+                    let pp = *rows.partner_pos.get_unchecked(q) as usize;
+                    _mm_prefetch::<_MM_HINT_T0>(lower.as_mut_ptr().add(pp) as *const i8);
+                }
+            }
             contact_group_avx2(
                 p, &law, rows, first, t, m, hist, lower, fc, tc, st, worst, update, dt,
             );
