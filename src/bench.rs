@@ -168,6 +168,8 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let ck = &sim.skin_check;
     let checks0 = (ck.checks, ck.kept, ck.seconds);
     let parts0 = sim.neighbor.build_seconds;
+    // (the workers poll from here on: its set-up allocates, before the counted half)
+    let _awake = talus_engine::KeepAwake::new();
     let t1 = Instant::now();
     sim.run(steps / 2);
     let allocs_mid = heap.map(|h| (h.0)());

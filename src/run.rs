@@ -593,6 +593,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         a[0]
     };
     log.bar = new_bar(&s.stages[rs.stage], sim.step - rs.stage_start_step);
+    // the other workers poll for work through the run instead of sleeping between the
+    // parallel loops of each step (talus_engine::awake)
+    let _awake = talus_engine::KeepAwake::new();
     loop {
         // 1. stage limits and end actions
         let st = &s.stages[rs.stage];

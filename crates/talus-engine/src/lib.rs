@@ -11,6 +11,7 @@
 
 #![warn(missing_docs)]
 
+pub mod awake;
 pub mod comm;
 pub mod contact;
 pub mod decomp;
@@ -27,6 +28,7 @@ pub mod timers;
 pub mod vec3;
 pub mod wall;
 
+pub use awake::KeepAwake;
 pub use comm::{Comm, CommRef, Serial, ThreadComm};
 pub use contact::{ContactModel, ContactParams};
 pub use decomp::Decomposition;

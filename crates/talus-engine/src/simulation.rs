@@ -594,6 +594,7 @@ impl Simulation {
 
     /// Runs `n` steps.
     pub fn run(&mut self, n: u64) {
+        let _awake = crate::awake::KeepAwake::new();
         for _ in 0..n {
             self.step();
         }
