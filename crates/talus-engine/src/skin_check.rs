@@ -25,7 +25,7 @@
 
 use crate::comm::{Comm, Reader, Writer};
 use crate::domain::Domain;
-use crate::shared::{cell_index, resize_roomy, SharedMut};
+use crate::shared::{cell_index, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -178,8 +178,11 @@ impl SkinCheck {
         // the locals by cell (a counting sort)
         self.count.clear();
         resize_roomy(&mut self.count, ncell, 0);
+        let mut n_used = 0;
         for &c in &self.cell {
-            self.count[c as usize] += 1;
+            let k = &mut self.count[c as usize];
+            n_used += (*k == 0) as usize;
+            *k += 1;
         }
         // empty boxes everywhere but in the cells used now, which every check writes first
         if self.boxes.len() != ncell {
@@ -195,6 +198,8 @@ impl SkinCheck {
         self.merged.clear();
         self.used.clear();
         self.first.clear();
+        reserve_roomy(&mut self.used, n_used);
+        reserve_roomy(&mut self.first, n_used + 1);
         let mut total = 0u32;
         for (c, k) in self.count.iter_mut().enumerate() {
             if *k > 0 {
@@ -206,6 +211,8 @@ impl SkinCheck {
             }
         }
         self.first.push(total);
+        // (room for the suspects once and for all)
+        reserve_roomy(&mut self.suspects, MAX_SUSPECTS + 1);
         // cells within two pitches of a cut: those that may hold particles of two
         // processes and their neighbours, whose boxes the check merges
         self.band.clear();
