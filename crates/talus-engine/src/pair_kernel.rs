@@ -30,6 +30,9 @@ use crate::vec3::{Vec3, ZERO};
 /// How many touching pairs ahead pass 2 prefetches partner states.
 const AHEAD: usize = 8;
 
+/// How many pairs ahead pass 1 prefetches partner positions.
+const AHEAD_TEST: usize = 32;
+
 /// The pair lists the kernel reads.
 pub(crate) struct Rows<'a> {
     pub pair_start: &'a [u32],

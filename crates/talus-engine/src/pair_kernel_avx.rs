@@ -38,6 +38,13 @@ simd_fn! {
         let mut n = 0usize;
         let mut q = p0;
         while q + 4 <= p1 {
+            // partners' positions of a later group, scattered over memory
+            if q + AHEAD_TEST + 4 <= p1 {
+                for l in q + AHEAD_TEST..q + AHEAD_TEST + 4 {
+                    let j = *rows.partner.get_unchecked(l) as usize;
+                    _mm_prefetch::<_MM_HINT_T0>(p.x.as_ptr().add(j) as *const i8);
+                }
+            }
             let iv = _mm_loadu_si128(rows.owner[q..q + 4].as_ptr() as *const __m128i);
             let jv = _mm_loadu_si128(rows.partner[q..q + 4].as_ptr() as *const __m128i);
             let (i3, j3) = (three(iv), three(jv));
