@@ -494,24 +494,7 @@ impl NeighborList {
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row):
         //    per chunk in parallel, then the chunks' offsets
-        self.chunk_rows[..nchunks]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(c, buf)| {
-                let mut k = 0usize;
-                buf.higher.clear();
-                let (mut t, mut tp) = (0u32, 0u32);
-                for (r, &cnt) in buf.counts.iter().enumerate() {
-                    let i = c * CHUNK + r;
-                    let row = &buf.entries[k..k + cnt as usize];
-                    let higher = cnt - row.partition_point(|e| e.0 < p.id[i]) as u32;
-                    buf.higher.push(higher);
-                    t += cnt;
-                    tp += higher;
-                    k += cnt as usize;
-                }
-                buf.totals = (t, tp);
-            });
+        //    (each chunk counted its rows' higher partners while they were in cache)
         resize_roomy(&mut self.full_start, n + 1, 0);
         resize_roomy(&mut self.pair_start, n + 1, 0);
         let (mut total, mut total_pairs) = (0u32, 0u32);
@@ -735,6 +718,7 @@ fn full_rows_chunk(
     let b = grid.binned;
     buf.entries.clear();
     buf.counts.clear();
+    buf.higher.clear();
     // headroom over the largest row set this chunk has held, so that the rows of later
     // builds (a few more or less) do not allocate, and at least the grid's floor (from
     // the mean of all chunks), so that a chunk whose particles change as the heap flows
@@ -750,6 +734,7 @@ fn full_rows_chunk(
         let remote_owner = i >= p.n_local;
         if remote_owner && p.source[i] != NONE {
             buf.counts.push(0);
+            buf.higher.push(0);
             continue;
         }
         let cell = grid.cell_of[i] as usize;
@@ -809,8 +794,13 @@ fn full_rows_chunk(
             }
         }
         sort_row(&mut buf.entries[start..], &mut buf.sort_scratch);
-        buf.counts.push((buf.entries.len() - start) as u32);
+        let row = &buf.entries[start..];
+        buf.counts.push(row.len() as u32);
+        // the owned pairs: the tail of partners with higher ids
+        buf.higher
+            .push((row.len() - row.partition_point(|e| e.0 < idi)) as u32);
     }
+    buf.totals = (buf.entries.len() as u32, buf.higher.iter().sum());
     buf.most = buf.most.max(buf.entries.len());
 }
 
