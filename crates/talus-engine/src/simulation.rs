@@ -4,10 +4,11 @@
 //! 1. **Initial integration** (`fix nve/sphere`): `v += dt/2 F/m`, `x += dt v`,
 //!    `w += dt/2 T/I` with `I = 0.4 m R^2`; frozen particles are skipped. The largest
 //!    displacement since the last neighbour build is measured on the way.
-//! 2. **Neighbours**: if any particle moved more than half the skin, or particles are
-//!    waiting to be inserted or deleted: wrap periodic coordinates, delete particles in
-//!    outflow regions and those asked for, insert waiting particles, sort spatially
-//!    (every `sort_every` builds), build ghosts and lists, carry histories by id.
+//! 2. **Neighbours**: if the lists may miss a contact ([`crate::skin_check`]: under the
+//!    default rule, asked only once some particle has moved more than half the skin), or
+//!    particles are waiting to be inserted or deleted: wrap periodic coordinates, delete
+//!    particles in outflow regions and those asked for, insert waiting particles, sort
+//!    spatially (every `sort_every` builds), build ghosts and lists, carry histories by id.
 //!    Otherwise copy positions and velocities to the ghosts.
 //! 3. **Forces**: every pair of the half list (in parallel, each pair writes its own
 //!    state), then per particle, in parallel: the sum over its partners in id order,
