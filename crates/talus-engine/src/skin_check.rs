@@ -188,6 +188,8 @@ impl SkinCheck {
         if self.boxes.len() != ncell {
             self.boxes.clear();
             self.boxes.resize(ncell, EMPTY);
+            // (cells of another lattice)
+            self.suspects.clear();
         } else {
             for &c in self.used.iter().chain(&self.merged) {
                 if self.count[c as usize] == 0 {
@@ -459,6 +461,21 @@ mod tests {
         let x: Vec<Vec3> = xb.iter().map(|p| [p[0], p[1], p[2] - 0.1]).collect();
         assert!(!ck.lists_hold(&x, 0.1f64 * 0.1, None));
         assert_eq!((ck.checks, ck.kept), (4, 2));
+    }
+
+    /// A build on a coarser lattice (a larger particle came in) after a failed check
+    /// forgets the cells that failed, which do not exist any more.
+    #[test]
+    fn a_new_lattice_forgets_old_cells() {
+        let dom = domain();
+        let xb = vec![[9.0, 9.0, 9.0], [9.2, 9.0, 9.0]];
+        let mut ck = SkinCheck::default();
+        ck.at_build(&dom, &xb, 0.5, 0.1, None);
+        let x = vec![[8.94, 9.0, 9.0], [9.25, 9.0, 9.0]];
+        assert!(!ck.lists_hold(&x, 0.06f64 * 0.06, None));
+        ck.at_build(&dom, &xb, 2.0, 0.1, None);
+        assert!(ck.dims[0] < 8);
+        assert!(ck.lists_hold(&xb, 0.0, None));
     }
 
     /// Cells at the two ends of a periodic axis are neighbours.
