@@ -789,14 +789,20 @@ impl Simulation {
             .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
+        self.place_on_lattice();
+        self.refresh_kick();
+    }
+
+    /// Places the locals on the relative rule's lattice by their positions at the build.
+    fn place_on_lattice(&mut self) {
+        let n = self.particles.n_local;
         self.skin_check.at_build(
             &self.config.domain,
-            &p.x_at_build[..n],
+            &self.particles.x_at_build[..n],
             self.r_max,
             self.config.skin,
             self.decomp.as_ref().map(|d| (d.axis, d.cuts.as_slice())),
         );
-        self.refresh_kick();
     }
 
     fn refresh_kick(&mut self) {
@@ -835,17 +841,11 @@ impl Simulation {
             .build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
-        self.skin_check.at_build(
-            &self.config.domain,
-            &p.x_at_build[..n],
-            self.r_max,
-            self.config.skin,
-            self.decomp.as_ref().map(|d| (d.axis, d.cuts.as_slice())),
-        );
         if let Some(d) = &mut self.decomp {
             d.update_ghosts(p);
         }
         p.update_ghosts();
+        self.place_on_lattice();
         self.refresh_kick();
     }
 
