@@ -54,6 +54,54 @@ pub(crate) struct KernelView<'a> {
     pub id: &'a [u64],
 }
 
+/// What pass 2 reads besides the touching pairs: the state, the laws, the lists, the
+/// chunk's first owner and the step's flags.
+pub(crate) struct Chunk<'a> {
+    p: &'a KernelView<'a>,
+    table: &'a ContactTable,
+    rows: &'a Rows<'a>,
+    first: usize,
+    update: bool,
+    dt: f64,
+}
+
+/// What pass 2 writes: the chunk's pair histories, its pairs' force entries (in the
+/// partners' rows), the owners' sums and the chunk's statistics.
+pub(crate) struct Sums<'a, 'b> {
+    hist: &'a mut [Vec3],
+    lower: &'a SharedMut<'b, PairForce>,
+    fc: &'a mut [Vec3],
+    tc: &'a mut [Vec3],
+    st: &'a mut StepStats,
+    worst: &'a mut f64,
+}
+
+/// The fields of [`Sums`], reborrowed.
+type SumsParts<'s, 'b> = (
+    &'s mut [Vec3],
+    &'s SharedMut<'b, PairForce>,
+    &'s mut [Vec3],
+    &'s mut [Vec3],
+    &'s mut StepStats,
+    &'s mut f64,
+);
+
+impl<'b> Sums<'_, 'b> {
+    /// The fields, reborrowed: histories, force entries, force and torque sums,
+    /// statistics, largest overlap so far.
+    #[inline(always)]
+    fn parts(&mut self) -> SumsParts<'_, 'b> {
+        (
+            &mut *self.hist,
+            self.lower,
+            &mut *self.fc,
+            &mut *self.tc,
+            &mut *self.st,
+            &mut *self.worst,
+        )
+    }
+}
+
 /// The touching pairs of one chunk found by pass 1, in row order (structure of arrays,
 /// so that pass 2 loads four pairs' separations with one vector load each): the chunk's
 /// window of a [`TouchingStore`], room for its pairs and four spare entries.
@@ -182,28 +230,32 @@ pub(crate) unsafe fn pair_rows_chunk(
         };
     let n_touch = find_touching(p, rows, first, hist, live, lower, fc, tc, t, level);
     let mut worst = 0.0f64;
+    let c = Chunk {
+        p,
+        table,
+        rows,
+        first,
+        update,
+        dt,
+    };
+    let mut out = Sums {
+        hist,
+        lower,
+        fc,
+        tc,
+        st: &mut st,
+        worst: &mut worst,
+    };
     #[allow(unused_mut)]
     let mut m = 0usize;
     #[cfg(target_arch = "x86_64")]
     match level {
-        crate::simd::Level::Avx512 => {
-            m = avx512::contacts_avx2(
-                p, table, rows, first, t, n_touch, hist, lower, fc, tc, &mut st, &mut worst,
-                update, dt,
-            )
-        }
-        crate::simd::Level::Avx2 => {
-            m = avx2::contacts_avx2(
-                p, table, rows, first, t, n_touch, hist, lower, fc, tc, &mut st, &mut worst,
-                update, dt,
-            )
-        }
+        crate::simd::Level::Avx512 => m = avx512::contacts_avx2(&c, t, n_touch, &mut out),
+        crate::simd::Level::Avx2 => m = avx2::contacts_avx2(&c, t, n_touch, &mut out),
         crate::simd::Level::Scalar => {}
     }
     for l in m..n_touch {
-        contact_scalar(
-            p, table, rows, first, t, l, hist, lower, fc, tc, &mut st, &mut worst, update, dt,
-        );
+        contact_scalar(&c, t, l, &mut out);
     }
     st.contacts = n_touch;
     st
@@ -312,23 +364,16 @@ fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
 
 /// Pass 2 for touching pair `m` of `t`, one pair at a time.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn contact_scalar(
-    p: &KernelView,
-    table: &ContactTable,
-    rows: &Rows,
-    first: usize,
-    t: &Touching<'_>,
-    m: usize,
-    hist: &mut [Vec3],
-    lower: &SharedMut<PairForce>,
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
-    st: &mut StepStats,
-    worst: &mut f64,
-    update: bool,
-    dt: f64,
-) {
+unsafe fn contact_scalar(c: &Chunk, t: &Touching<'_>, m: usize, out: &mut Sums) {
+    let Chunk {
+        p,
+        table,
+        rows,
+        first,
+        update,
+        dt,
+    } = *c;
+    let (hist, lower, fc, tc, st, worst) = out.parts();
     let q = t.q[m] as usize;
     let k = t.k[m] as usize;
     let p0 = rows.pair_start[first] as usize;

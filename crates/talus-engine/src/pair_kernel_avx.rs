@@ -111,23 +111,13 @@ simd_fn! {
     /// The CPU must have AVX2; `t` must hold the `n_touch` touching pairs of this chunk
     /// found by [`find_touching`]; the lists must be consistent (as built by
     /// `NeighborList::build`) and their indices fit 32-bit gather offsets.
-    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn contacts_avx2(
-        p: &KernelView,
-        table: &ContactTable,
-        rows: &Rows,
-        first: usize,
+        c: &Chunk,
         t: &Touching<'_>,
         n_touch: usize,
-        hist: &mut [Vec3],
-        lower: &SharedMut<PairForce>,
-        fc: &mut [Vec3],
-        tc: &mut [Vec3],
-        st: &mut StepStats,
-        worst: &mut f64,
-        update: bool,
-        dt: f64,
+        out: &mut Sums,
     ) -> usize {
+        let (p, table, rows) = (c.p, c.table, c.rows);
         // One law for every pair of types (the usual case): its coefficients are broadcast
         // once, and no pair's law is looked up.
         let len = t.q.len();
@@ -143,7 +133,7 @@ simd_fn! {
                 ] == [len; 6]
         );
         let c0 = &table.params[0];
-        let uniform = table.params.iter().all(|c| c == c0) && c0.model.has_history();
+        let uniform = table.params.iter().all(|l| l == c0) && c0.model.has_history();
         let broadcast = LawLanes::new([c0; 4]);
         let mut m = 0;
         while m + 4 <= n_touch {
@@ -151,17 +141,15 @@ simd_fn! {
             let law = if uniform {
                 broadcast
             } else {
-                let c = q.map(|q| &table.params[rows.statics[q].law as usize]);
-                if c.iter().any(|c| !c.model.has_history()) {
+                let laws = q.map(|q| &table.params[rows.statics[q].law as usize]);
+                if laws.iter().any(|l| !l.model.has_history()) {
                     for l in m..m + 4 {
-                        contact_scalar(
-                            p, table, rows, first, t, l, hist, lower, fc, tc, st, worst, update, dt,
-                        );
+                        contact_scalar(c, t, l, out);
                     }
                     m += 4;
                     continue;
                 }
-                LawLanes::new(c)
+                LawLanes::new(laws)
             };
             // the partners of a later group are fetched meanwhile (their states are
             // scattered over memory, which the gathers would otherwise wait for)
@@ -173,12 +161,10 @@ simd_fn! {
                     _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
                     let q = *t.q.get_unchecked(l) as usize;
                     let pp = *rows.partner_pos.get_unchecked(q) as usize;
-                    _mm_prefetch::<_MM_HINT_T0>(lower.as_mut_ptr().add(pp) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
                 }
             }
-            contact_group_avx2(
-                p, &law, rows, first, t, m, hist, lower, fc, tc, st, worst, update, dt,
-            );
+            contact_group_avx2(c, &law, t, m, out);
             m += 4;
         }
         m
@@ -235,23 +221,22 @@ simd_fn! {
     /// # Safety
     /// As [`contacts_avx2`], with `m + 4 <= n_touch` and history laws in all four lanes.
     #[inline]
-    #[allow(clippy::too_many_arguments)]
     unsafe fn contact_group_avx2(
-        p: &KernelView,
+        c: &Chunk,
         law: &LawLanes,
-        rows: &Rows,
-        first: usize,
         t: &Touching<'_>,
         m: usize,
-        hist: &mut [Vec3],
-        lower: &SharedMut<PairForce>,
-        fc: &mut [Vec3],
-        tc: &mut [Vec3],
-        st: &mut StepStats,
-        worst: &mut f64,
-        update: bool,
-        dt: f64,
+        out: &mut Sums,
     ) {
+        let Chunk {
+            p,
+            rows,
+            first,
+            update,
+            dt,
+            ..
+        } = *c;
+        let (hist, lower, fc, tc, st, worst) = out.parts();
         use crate::simd::{load3, store3, transpose4};
         use std::arch::x86_64::*;
         macro_rules! add {
