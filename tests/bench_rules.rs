@@ -1,0 +1,62 @@
+//! `talus bench heap --check lammps|relative`: both rebuild rules run the benchmark to the
+//! same physics (kinetic energies agree to the digits chaos allows over 200 steps), the
+//! relative rule with fewer builds, and the report names its builds and checks (lines other
+//! tools read).
+
+use std::process::Command;
+
+fn bench(check: &str) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_talus"))
+        .args([
+            "--threads",
+            "2",
+            "bench",
+            "heap",
+            "--steps",
+            "200",
+            "--check",
+            check,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+fn field<'a>(report: &'a str, prefix: &str) -> &'a str {
+    report
+        .lines()
+        .find_map(|l| l.strip_prefix(prefix))
+        .unwrap_or_else(|| panic!("no '{prefix}' in {report}"))
+}
+
+fn number(s: &str) -> f64 {
+    s.split(|c: char| c == ';' || c == ',' || c.is_whitespace())
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn both_rules_give_the_same_physics() {
+    let (lammps, relative) = (bench("lammps"), bench("relative"));
+    let builds = |r: &str| number(field(r, "neighbour builds: "));
+    let checks = |r: &str| number(field(r, "neighbour checks (relative rule): "));
+    let ke = |r: &str| number(field(r, "mobile kinetic energy: "));
+    assert!(
+        builds(&relative) < builds(&lammps),
+        "{} builds against {}",
+        builds(&relative),
+        builds(&lammps)
+    );
+    assert_eq!(checks(&lammps), 0.0);
+    assert!(checks(&relative) > 0.0);
+    let (a, b) = (ke(&lammps), ke(&relative));
+    assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
+    field(&relative, "state checksum: ");
+}
