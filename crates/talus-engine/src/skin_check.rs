@@ -97,8 +97,9 @@ pub struct SkinCheck {
     guard: f64,
     /// Lattice cell of each local at the last build (scratch of the build).
     cell: Vec<u32>,
-    /// Particles per cell (scratch of the build).
-    count: Vec<u32>,
+    /// Per part of the locals, its count and then its next place in each cell (scratch of
+    /// the build).
+    part_counts: Vec<Vec<u32>>,
     /// Cells holding a local, increasing.
     used: Vec<u32>,
     /// Where each used cell's locals start in `order` (`used.len() + 1` entries).
@@ -175,15 +176,30 @@ impl SkinCheck {
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
-        // the locals by cell (a counting sort)
-        self.count.clear();
-        resize_roomy(&mut self.count, ncell, 0);
-        let mut n_used = 0;
-        for &c in &self.cell {
-            let k = &mut self.count[c as usize];
-            n_used += (*k == 0) as usize;
-            *k += 1;
+        // the locals by cell: a counting sort in parallel parts (each part counts its
+        // particles per cell, and a cell takes them part after part; the order within a
+        // cell does not matter, boxes being minima and maxima)
+        let n = x_build.len();
+        let parts = if n < 16384 {
+            1
+        } else {
+            rayon::current_num_threads().clamp(1, 8)
+        };
+        let per = n.div_ceil(parts).max(1);
+        if self.part_counts.len() < parts {
+            self.part_counts.resize_with(parts, Vec::new);
         }
+        let cell = &self.cell;
+        self.part_counts[..parts]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, cnt)| {
+                cnt.clear();
+                resize_roomy(cnt, ncell, 0);
+                for &c in &cell[(k * per).min(n)..((k + 1) * per).min(n)] {
+                    cnt[c as usize] += 1;
+                }
+            });
         // empty boxes everywhere but in the cells used now, which every check writes first
         if self.boxes.len() != ncell {
             self.boxes.clear();
@@ -191,24 +207,31 @@ impl SkinCheck {
             // (cells of another lattice)
             self.suspects.clear();
         } else {
+            let counts = &self.part_counts[..parts];
             for &c in self.used.iter().chain(&self.merged) {
-                if self.count[c as usize] == 0 {
+                if counts.iter().all(|k| k[c as usize] == 0) {
                     self.boxes[c as usize] = EMPTY;
                 }
             }
         }
         self.merged.clear();
+        let before = self.used.len();
         self.used.clear();
         self.first.clear();
-        reserve_roomy(&mut self.used, n_used);
-        reserve_roomy(&mut self.first, n_used + 1);
+        reserve_roomy(&mut self.used, before);
+        reserve_roomy(&mut self.first, before + 1);
+        // the counts become each part's next place in each cell
         let mut total = 0u32;
-        for (c, k) in self.count.iter_mut().enumerate() {
-            if *k > 0 {
+        for c in 0..ncell {
+            let mut here = 0u32;
+            for cnt in &mut self.part_counts[..parts] {
+                let k = cnt[c];
+                cnt[c] = total + here;
+                here += k;
+            }
+            if here > 0 {
                 self.used.push(c as u32);
                 self.first.push(total);
-                let here = *k;
-                *k = total;
                 total += here;
             }
         }
@@ -236,14 +259,29 @@ impl SkinCheck {
                 cuts.iter().any(|&x| x.is_finite() && x >= a && x <= b)
             }));
         }
-        resize_roomy(&mut self.order, x_build.len(), 0);
-        resize_roomy(&mut self.x_build, x_build.len(), [0.0; 3]);
-        for (i, &c) in self.cell.iter().enumerate() {
-            let at = &mut self.count[c as usize];
-            self.order[*at as usize] = i as u32;
-            self.x_build[*at as usize] = x_build[i];
-            *at += 1;
-        }
+        resize_roomy(&mut self.order, n, 0);
+        resize_roomy(&mut self.x_build, n, [0.0; 3]);
+        let (order, xb) = (
+            SharedMut::new(&mut self.order),
+            SharedMut::new(&mut self.x_build),
+        );
+        let cell = &self.cell;
+        self.part_counts[..parts]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, place)| {
+                let first = (k * per).min(n);
+                for (i, &c) in (first..).zip(&cell[first..((k + 1) * per).min(n)]) {
+                    let at = place[c as usize] as usize;
+                    place[c as usize] += 1;
+                    // SAFETY: the places of the parts and cells are disjoint ranges
+                    // covering 0..n, and each place is taken once.
+                    unsafe {
+                        *order.get_mut(at) = i as u32;
+                        *xb.get_mut(at) = x_build[i];
+                    }
+                }
+            });
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
