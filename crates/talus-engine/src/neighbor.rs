@@ -26,7 +26,7 @@
 //! one by partner id.
 
 use crate::particles::{Particles, NONE};
-use crate::shared::{cell_index, reserve_roomy, resize_roomy, SharedMut};
+use crate::shared::{cell_index, count_in_parts, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::{Vec3, ZERO};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -355,26 +355,8 @@ impl NeighborList {
         // counts its slots per cell, a cell's slots go part after part, so every cell
         // lists its slots in increasing order whatever the number of parts (the result is
         // the serial sort's).
-        let parts = if n < 16384 {
-            1
-        } else {
-            rayon::current_num_threads().clamp(1, 8)
-        };
-        let per = n.div_ceil(parts).max(1);
-        if self.part_counts.len() < parts {
-            self.part_counts.resize_with(parts, Vec::new);
-        }
+        let (parts, per) = count_in_parts(&self.cell_of, ncell, &mut self.part_counts);
         let cell_of = &self.cell_of;
-        self.part_counts[..parts]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(k, cnt)| {
-                cnt.clear();
-                resize_roomy(cnt, ncell, 0);
-                for &c in &cell_of[(k * per).min(n)..((k + 1) * per).min(n)] {
-                    cnt[c as usize] += 1;
-                }
-            });
         // part k's first place in cell c: the slots of the cells before c, then those of
         // the parts before k in c (the counts become these places)
         self.cell_start.clear();

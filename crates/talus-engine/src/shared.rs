@@ -74,6 +74,41 @@ pub(crate) fn resize_roomy<T: Clone>(v: &mut Vec<T>, n: usize, fill: T) {
     v.resize(n, fill);
 }
 
+/// The first half of a parallel counting sort of `cells` (a cell index per entry, below
+/// `ncell`): the entries are cut into contiguous parts (one per thread, up to eight; one
+/// below 16,384 entries), and `counts[k][c]` becomes the number of entries of part `k` in
+/// cell `c`. Returns the number of parts and the entries per part. A cell then takes its
+/// entries part after part, which keeps them in increasing order whatever the number of
+/// parts.
+pub(crate) fn count_in_parts(
+    cells: &[u32],
+    ncell: usize,
+    counts: &mut Vec<Vec<u32>>,
+) -> (usize, usize) {
+    use rayon::prelude::*;
+    let n = cells.len();
+    let parts = if n < 16384 {
+        1
+    } else {
+        rayon::current_num_threads().clamp(1, 8)
+    };
+    let per = n.div_ceil(parts).max(1);
+    if counts.len() < parts {
+        counts.resize_with(parts, Vec::new);
+    }
+    counts[..parts]
+        .par_iter_mut()
+        .enumerate()
+        .for_each(|(k, cnt)| {
+            cnt.clear();
+            resize_roomy(cnt, ncell, 0);
+            for &c in &cells[(k * per).min(n)..((k + 1) * per).min(n)] {
+                cnt[c as usize] += 1;
+            }
+        });
+    (parts, per)
+}
+
 /// `floor(c)` clamped to `0..n` as an index (`0` for NaN): `(c.floor().max(0.0) as
 /// usize).min(n - 1)` without `floor`, which is a call into the C library on CPUs the
 /// default target does not assume SSE4.1 of (and binning calls it for every particle).
@@ -89,6 +124,31 @@ pub(crate) fn cell_index(c: f64, n: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn parts_count_what_a_serial_count_does() {
+        let cells: Vec<u32> = (0..40_000u32).map(|i| (i * 7919) % 97).collect();
+        let mut serial = vec![0u32; 97];
+        for &c in &cells {
+            serial[c as usize] += 1;
+        }
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut counts = Vec::new();
+            let (parts, per) = pool.install(|| super::count_in_parts(&cells, 97, &mut counts));
+            assert_eq!((parts, per), (threads, 40_000usize.div_ceil(threads)));
+            for c in 0..97 {
+                let sum: u32 = counts[..parts].iter().map(|k| k[c]).sum();
+                assert_eq!(sum, serial[c]);
+            }
+            // part k counts its own slice only
+            let first: u32 = counts[0].iter().sum();
+            assert_eq!(first as usize, per.min(40_000));
+        }
+    }
+
     #[test]
     fn cell_index_is_the_clamped_floor() {
         for &c in &[

@@ -25,7 +25,7 @@
 
 use crate::comm::{Comm, Reader, Writer};
 use crate::domain::Domain;
-use crate::shared::{cell_index, reserve_roomy, resize_roomy, SharedMut};
+use crate::shared::{cell_index, count_in_parts, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -180,26 +180,7 @@ impl SkinCheck {
         // particles per cell, and a cell takes them part after part; the order within a
         // cell does not matter, boxes being minima and maxima)
         let n = x_build.len();
-        let parts = if n < 16384 {
-            1
-        } else {
-            rayon::current_num_threads().clamp(1, 8)
-        };
-        let per = n.div_ceil(parts).max(1);
-        if self.part_counts.len() < parts {
-            self.part_counts.resize_with(parts, Vec::new);
-        }
-        let cell = &self.cell;
-        self.part_counts[..parts]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(k, cnt)| {
-                cnt.clear();
-                resize_roomy(cnt, ncell, 0);
-                for &c in &cell[(k * per).min(n)..((k + 1) * per).min(n)] {
-                    cnt[c as usize] += 1;
-                }
-            });
+        let (parts, per) = count_in_parts(&self.cell, ncell, &mut self.part_counts);
         // empty boxes everywhere but in the cells used now, which every check writes first
         if self.boxes.len() != ncell {
             self.boxes.clear();
