@@ -120,6 +120,9 @@ struct AnalyzeArgs {
     /// Bin thickness normal to the surface (length; default the mean diameter)
     #[arg(long)]
     bin: Option<f64>,
+    /// Surface angle in degrees, for a known inclination (a flat bed: 0); default: fitted
+    #[arg(long, allow_negative_numbers = true)]
+    angle: Option<f64>,
     /// Time blocks for standard errors
     #[arg(long, default_value_t = 10)]
     blocks: usize,
@@ -134,6 +137,7 @@ impl AnalyzeArgs {
             region_centre_x: self.centre,
             region_length: self.length,
             bin_thickness: self.bin,
+            surface_angle_deg: self.angle,
             n_blocks: self.blocks,
             output_dir: out,
             figures: !self.no_figures,

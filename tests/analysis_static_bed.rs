@@ -108,20 +108,31 @@ fn settled_bed_carries_its_weight() {
     );
 
     // the whole periodic length: every plane through the bed is averaged over
-    let a = AnalyzeOptions {
+    let fitted = AnalyzeOptions {
         region_centre_x: Some(0.6),
         region_length: Some(1.2),
         figures: false,
         ..Default::default()
     };
-    let s = analyze_run(&run_dir, &a).unwrap();
+    let s = analyze_run(&run_dir, &fitted).unwrap();
     assert!(s.n_samples >= 10);
     assert!(
         s.surface_angle_deg.abs() < 2.0,
         "flat bed, angle {}",
         s.surface_angle_deg
     );
-    let rows = profiles(&run_dir.join("analysis"));
+    // the bins in the frame of the flat bed: a fitted tilt (about a degree for a surface
+    // this small) would take the deeper bins of a region as long as the box partly out of
+    // the box, and a tilted slab does not wrap around a periodic axis
+    let flat_dir = tmp.path().join("flat");
+    let a = AnalyzeOptions {
+        surface_angle_deg: Some(0.0),
+        output_dir: Some(flat_dir.clone()),
+        ..fitted
+    };
+    let s = analyze_run(&run_dir, &a).unwrap();
+    assert_eq!(s.surface_angle_deg, 0.0);
+    let rows = profiles(&flat_dir);
     // the weight above each depth, from phi in bins a quarter as thick (the density varies
     // within a 1 d bin near the surface): W(z) = g rho_p * integral of phi above z
     let fine_dir = tmp.path().join("fine");
@@ -176,9 +187,7 @@ fn settled_bed_carries_its_weight() {
         );
         checked += 1;
     }
-    // (the fitted surface of so small a bed tilts by up to a degree, which takes the
-    // deeper bins of a region as long as the box partly out of it: they are not valid)
-    assert!(checked >= 5, "only {checked} bins checked");
+    assert!(checked >= 8, "only {checked} bins checked");
     assert!(
         (s.cauchy.sigma_zz_slope_ratio - 1.0).abs() < 0.03,
         "{:?}",

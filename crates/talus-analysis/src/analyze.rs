@@ -508,7 +508,7 @@ pub(crate) fn run_analysis(run_dir: &Path, opts: &AnalyzeOptions) -> Result<Anal
         &[(&surf_grid, Content::Volume), (&map_grid, Content::Full)],
     )?;
     let n = ctx.samples.len();
-    let surface = find_surface(&surf_grid, &sums1[0], n, d);
+    let mut surface = find_surface(&surf_grid, &sums1[0], n, d);
     if !surface.fit.slope.is_finite() {
         bail!(
             "{}: no free surface found in the analysis region x = {}..{} (fewer than 2 columns where the volume fraction falls to half its bulk value)",
@@ -518,6 +518,11 @@ pub(crate) fn run_analysis(run_dir: &Path, opts: &AnalyzeOptions) -> Result<Anal
         );
     }
     let z_c = surface.fit.intercept + surface.fit.slope * res.x_centre;
+    if let Some(a) = opts.surface_angle_deg {
+        // a given inclination: through the fitted surface's height at the centre
+        surface.theta = a.to_radians();
+        surface.theta_se = 0.0;
+    }
     let frame = Frame::surface([res.x_centre, z_c], surface.theta);
     // pass 2: bins
     let (bgrid, bvol, bfrac) = bin_grid(&ctx, &res, frame);

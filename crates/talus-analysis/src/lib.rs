@@ -129,6 +129,10 @@ pub struct AnalyzeOptions {
     pub region_length: Option<f64>,
     /// Bin thickness normal to the surface (default: the mean diameter d of mobile particles).
     pub bin_thickness: Option<f64>,
+    /// Angle of the surface in degrees, for a surface whose inclination is known (a flat
+    /// bed, a chute): the frame of the bins and the Cauchy checks use it instead of the
+    /// fitted angle, and the summary reports it (default: the fitted angle).
+    pub surface_angle_deg: Option<f64>,
     /// Number of time blocks for the standard errors (default 10; at most the number of
     /// samples).
     pub n_blocks: usize,
@@ -150,6 +154,7 @@ impl Default for AnalyzeOptions {
             region_centre_x: None,
             region_length: None,
             bin_thickness: None,
+            surface_angle_deg: None,
             n_blocks: 10,
             fit_max_inertial: 0.1,
             plateau_max_inertial: 0.09,

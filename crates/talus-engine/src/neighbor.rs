@@ -474,9 +474,8 @@ impl NeighborList {
                 full_rows_chunk(p, &grid, skin, range, buf, Scan::Scalar)
             });
         lap(1, &mut times);
-        // 2. concatenate into the full-row CSR; count owned pairs (the tail of each row):
-        //    per chunk in parallel, then the chunks' offsets
-        //    (each chunk counted its rows' higher partners while they were in cache)
+        // 2. concatenate into the full-row CSR: the chunks' offsets (each chunk counted its
+        //    rows' entries and owned pairs, the tail of each row, while they were in cache)
         resize_roomy(&mut self.full_start, n + 1, 0);
         resize_roomy(&mut self.pair_start, n + 1, 0);
         let (mut total, mut total_pairs) = (0u32, 0u32);

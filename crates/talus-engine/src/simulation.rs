@@ -209,7 +209,8 @@ pub struct Simulation {
     /// The lattice of [`NeighborCheck::Relative`] and its counts.
     pub skin_check: SkinCheck,
     /// Force of each wall on each local touching it in the last force evaluation
-    /// (`n_walls` per local; entries of walls not touched are stale).
+    /// (`n_walls` per local; entries of walls not touched are stale, and never read:
+    /// `contacts()` reads the walls that `Wall::apply` found touching).
     pub(crate) wall_force: Vec<Vec3>,
     /// Whether `wall_force` belongs to the current state (not after a restore).
     pub(crate) wall_force_fresh: bool,
@@ -1430,10 +1431,12 @@ fn body_forces_chunk(
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
         for (w, (wall, h)) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]).enumerate() {
-            let (ov, fw) = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt);
-            if ov > 0.0 {
+            if let Some((ov, fw)) = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt) {
+                // (every touch: `contacts()` reports it, a zero overlap too)
                 wf[k * nw + w] = fw;
-                worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
+                if ov > 0.0 {
+                    worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
+                }
             }
         }
         if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {

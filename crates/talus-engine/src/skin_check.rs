@@ -12,10 +12,12 @@
 //!   position at the build. Two particles whose cells are not adjacent were at least `P`
 //!   apart and cannot touch while every displacement stays below `s`. For two particles in
 //!   adjacent cells (or one cell), `|D_i - D_j|` is bounded by the boxes that hold the
-//!   displacements of their cells. The lists stand while `max |D| < s` and, for every cell,
-//!   its box against the union of the boxes of the 27 cells around it gives a bound below
-//!   `s`. A fast particle surrounded by particles moving alike (a falling stream) then no
-//!   longer forces a rebuild at `s / 2`; the lists hold every contact either way.
+//!   displacements of their cells. The lists stand while `max |D| < s` and every pair of
+//!   neighbouring cells (of the 27 around each cell, a cell with itself included) is
+//!   settled below `s`: by the largest displacement of the one plus that of the other (or
+//!   of all particles), or else by their two boxes. A fast particle surrounded by
+//!   particles moving alike (a falling stream) then no longer forces a rebuild at `s / 2`;
+//!   the lists hold every contact either way.
 //!
 //! Both rules hold every contact, so forces do not depend on the rule; positions are
 //! wrapped into a periodic box and particles inserted, deleted or sorted at builds only,
@@ -46,7 +48,7 @@ pub enum NeighborCheck {
 /// Most lattice cells; a coarser lattice (still valid) is used beyond.
 const MAX_CELLS: usize = 1 << 21;
 
-/// Relative margin taken off the skin in the tests, against rounding.
+/// Relative margin taken off the skin in the comparisons, against rounding.
 const MARGIN: f64 = 1.0 - 1e-9;
 
 /// The displacements of one cell's particles: their box and largest length.
@@ -91,10 +93,9 @@ const CELLS_PER_TASK: usize = 128;
 pub struct SkinCheck {
     dims: [usize; 3],
     periodic: [bool; 3],
+    /// The skin, which is also the largest displacement allowed anywhere (cells two apart
+    /// are `2 R_max + 2 skin` apart).
     skin: f64,
-    /// Largest displacement allowed anywhere (cells two apart are `2 R_max + 2 guard`
-    /// apart).
-    guard: f64,
     /// Lattice cell of each local at the last build (scratch of the build).
     cell: Vec<u32>,
     /// Per part of the locals, its count and then its next place in each cell (scratch of
@@ -137,9 +138,8 @@ impl SkinCheck {
         cuts: Option<(usize, &[f64])>,
     ) {
         self.skin = skin;
-        self.guard = skin;
         self.periodic = domain.periodic;
-        let want = (2.0 * r_max + 2.0 * self.guard) * (1.0 + 1e-9) + 1e-300;
+        let want = (2.0 * r_max + 2.0 * skin) * (1.0 + 1e-9) + 1e-300;
         let len = domain.length();
         let mut pitch_min = want;
         let dims = loop {
@@ -280,8 +280,8 @@ impl SkinCheck {
     }
 
     fn check(&mut self, x: &[Vec3], moved: f64, comm: Option<&dyn Comm>) -> bool {
-        let (s, g) = (self.skin * MARGIN, self.guard * MARGIN);
-        if !below(moved, g * g) || self.dims[0] == 0 {
+        let s = self.skin * MARGIN;
+        if !below(moved, s * s) || self.dims[0] == 0 {
             return false;
         }
         assert_eq!(x.len(), self.order.len(), "locals changed since the build");
@@ -400,21 +400,21 @@ impl SkinCheck {
             if n == 1 {
                 return [Some(0), None, None];
             }
-            let below = if i > 0 {
+            let lower = if i > 0 {
                 Some(i - 1)
             } else if self.periodic[a] {
                 Some(n - 1)
             } else {
                 None
             };
-            let above = if i + 1 < n {
+            let upper = if i + 1 < n {
                 Some(i + 1)
             } else if self.periodic[a] {
                 Some(0)
             } else {
                 None
             };
-            [below, Some(i), above]
+            [lower, Some(i), upper]
         };
         let (nx, ny, nz) = (near(0), near(1), near(2));
         let b = &self.boxes[c];

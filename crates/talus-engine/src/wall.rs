@@ -54,7 +54,8 @@ impl Wall {
 
     /// Adds this wall's force and torque on one particle to `force`, `torque`. The shear
     /// history is zeroed when the particle does not touch the wall. Returns the overlap
-    /// and the wall's force (zeros when not touching).
+    /// and the wall's force when it touches (a touch may have a zero overlap), `None` when
+    /// it does not.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn apply(
@@ -69,7 +70,7 @@ impl Wall {
         torque: &mut Vec3,
         update: bool,
         dt: f64,
-    ) -> (f64, Vec3) {
+    ) -> Option<(f64, Vec3)> {
         // |separation|^2 is d^2 + (+0) + (+0) in some order, and adding +0 to d^2 (which
         // is >= +0 or NaN) changes no bit: it is d^2 itself, without building the vector
         let d = self.distance(x);
@@ -81,7 +82,7 @@ impl Wall {
             if history.iter().any(|c| c.to_bits() != 0) {
                 *history = [0.0; 3];
             }
-            return (0.0, [0.0; 3]);
+            return None;
         }
         let dx = self.separation(x);
         let g = ContactGeometry::wall(dx, rsq, radius, v, omega, mass);
@@ -93,6 +94,6 @@ impl Wall {
         torque[0] -= radius * tor[0];
         torque[1] -= radius * tor[1];
         torque[2] -= radius * tor[2];
-        (g.overlap, f)
+        Some((g.overlap, f))
     }
 }
