@@ -272,3 +272,132 @@ pub fn sampling_cost(sim: &mut Simulation, count: usize) -> (f64, usize) {
     let _ = std::fs::remove_dir_all(&dir);
     (per, bytes)
 }
+
+/// How much more work `threads` busy cores do than one, for four kinds of loop, as
+/// `(name, throughput ratio)`: a chain of dependent scalar multiply-adds (latency-bound),
+/// sums streaming over arrays larger than the caches (bound by memory bandwidth), and
+/// independent AVX2 and AVX-512 fused multiply-adds (bound by the vector units; left out
+/// where the CPU lacks them). Each loop is timed alone on one thread, then on
+/// `threads` threads at once (best of three each); the ratio is `threads * t_1 / t_n`. On
+/// cores of their own every compute ratio is near `threads`; cores that share a physical
+/// core's units give less for the vector loops, and a memory bus shared by the cores less
+/// for the stream. This bounds what a program limited by the one or the other can gain
+/// from threads on the machine.
+pub fn core_scaling(threads: usize) -> Vec<(&'static str, f64)> {
+    type Kernel = fn(u64) -> f64;
+    let mut kernels: Vec<(&'static str, Kernel, u64)> = vec![
+        ("scalar dependent multiply-add", scalar_chain, 150_000_000),
+        ("memory stream (sum of 256 MB per thread)", stream_sum, 8),
+    ];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY (in the closures' callees): the features were detected.
+            kernels.push((
+                "AVX2 fused multiply-add",
+                |n| unsafe { fma_avx2(n) },
+                1_500_000_000,
+            ));
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            kernels.push((
+                "AVX-512 fused multiply-add",
+                |n| unsafe { fma_avx512(n) },
+                1_500_000_000,
+            ));
+        }
+    }
+    let best = |f: &dyn Fn() -> f64| (0..3).map(|_| f()).fold(f64::INFINITY, f64::min);
+    kernels
+        .into_iter()
+        .map(|(name, k, n)| {
+            let one = best(&|| {
+                let t = Instant::now();
+                std::hint::black_box(k(n));
+                t.elapsed().as_secs_f64()
+            });
+            let all = best(&|| {
+                let t = Instant::now();
+                std::thread::scope(|s| {
+                    for _ in 0..threads {
+                        s.spawn(|| std::hint::black_box(k(n)));
+                    }
+                });
+                t.elapsed().as_secs_f64()
+            });
+            (name, threads as f64 * one / all)
+        })
+        .collect()
+}
+
+/// `n` sums over an array of 256 MB of its own (allocated and filled first, not timed
+/// apart: the fill is one more pass).
+fn stream_sum(n: u64) -> f64 {
+    let v = vec![std::hint::black_box(1.0f64); 32 << 20];
+    let mut s = 0.0;
+    for _ in 0..n {
+        // four independent sums, so that the loop waits on memory, not on additions
+        let mut a = [0.0f64; 4];
+        for c in v.chunks_exact(4) {
+            for k in 0..4 {
+                a[k] += c[k];
+            }
+        }
+        s += a.iter().sum::<f64>();
+    }
+    s
+}
+
+/// `n` dependent scalar multiply-adds.
+fn scalar_chain(n: u64) -> f64 {
+    let (mut x, a, b) = (1.0f64, std::hint::black_box(0.999_999_9), 1e-7);
+    for _ in 0..n {
+        x = x * a + b;
+    }
+    x
+}
+
+/// `n` AVX2 fused multiply-adds of four lanes, eight independent chains.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_avx2(n: u64) -> f64 {
+    use std::arch::x86_64::*;
+    let (m, c) = (
+        _mm256_set1_pd(std::hint::black_box(0.999_999_9)),
+        _mm256_set1_pd(std::hint::black_box(1e-7)),
+    );
+    let mut acc = [_mm256_set1_pd(std::hint::black_box(1.0)); 8];
+    for _ in 0..n / 8 {
+        for a in &mut acc {
+            *a = _mm256_fmadd_pd(*a, m, c);
+        }
+    }
+    let mut out = [0.0f64; 4];
+    let s = acc
+        .iter()
+        .fold(_mm256_setzero_pd(), |s, a| _mm256_add_pd(s, *a));
+    _mm256_storeu_pd(out.as_mut_ptr(), s);
+    out.iter().sum()
+}
+
+/// `n` AVX-512 fused multiply-adds of eight lanes, eight independent chains.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_avx512(n: u64) -> f64 {
+    use std::arch::x86_64::*;
+    let (m, c) = (
+        _mm512_set1_pd(std::hint::black_box(0.999_999_9)),
+        _mm512_set1_pd(std::hint::black_box(1e-7)),
+    );
+    let mut acc = [_mm512_set1_pd(std::hint::black_box(1.0)); 8];
+    for _ in 0..n / 8 {
+        for a in &mut acc {
+            *a = _mm512_fmadd_pd(*a, m, c);
+        }
+    }
+    let s = acc
+        .iter()
+        .fold(_mm512_setzero_pd(), |s, a| _mm512_add_pd(s, *a));
+    _mm512_reduce_add_pd(s)
+}

@@ -81,9 +81,10 @@ enum Command {
         /// The scenario (TOML)
         scenario: PathBuf,
     },
-    /// Benchmarks: `heap` (the LAMMPS heap benchmark) or `bed` (scaling on tiled beds)
+    /// Benchmarks: `heap` (the LAMMPS heap benchmark), `bed` (scaling on tiled beds) or
+    /// `cores` (what a second thread gains on this machine for scalar and vector loops)
     Bench {
-        /// `heap` or `bed`
+        /// `heap`, `bed` or `cores`
         case: String,
         /// Steps to time
         #[arg(long, default_value_t = 2000)]
@@ -324,12 +325,24 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             check,
             samples,
         }) => {
+            if case == "cores" {
+                let threads = rayon::current_num_threads().max(2);
+                if root {
+                    println!("talus bench cores: {threads} threads at once against one, work done per second");
+                    for (name, r) in talus::bench::core_scaling(threads) {
+                        println!("{name}: {r:.2}x");
+                    }
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let skin = skin.unwrap_or(talus::bench::BENCH_SKIN);
             anyhow::ensure!(skin > 0.0, "--skin must be positive");
             let mut sim = match case.as_str() {
                 "heap" => talus::bench::heap_bench_simulation(1, skin),
                 "bed" => talus::bench::bed_simulation(particles, skin),
-                other => anyhow::bail!("unknown benchmark '{other}' (expected 'heap' or 'bed')"),
+                other => {
+                    anyhow::bail!("unknown benchmark '{other}' (expected 'heap', 'bed' or 'cores')")
+                }
             };
             if let Some(se) = sort_every {
                 sim.config.sort_every = se;

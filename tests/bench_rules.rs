@@ -60,3 +60,28 @@ fn both_rules_give_the_same_physics() {
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");
 }
+
+/// `talus bench cores` reports a positive, finite throughput ratio per kind of loop, in
+/// the lines it documents (no bound on the ratios: they measure the machine).
+#[test]
+fn core_scaling_report() {
+    let out = Command::new(env!("CARGO_BIN_EXE_talus"))
+        .args(["--threads", "2", "bench", "cores"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(report.starts_with("talus bench cores: 2 threads at once against one"));
+    for name in [
+        "scalar dependent multiply-add: ",
+        "memory stream (sum of 256 MB per thread): ",
+    ] {
+        let r = field(&report, name);
+        let x: f64 = r.strip_suffix('x').unwrap().parse().unwrap();
+        assert!(x.is_finite() && x > 0.0, "{name}{r}");
+    }
+}

@@ -340,6 +340,10 @@ impl NeighborList {
         self.grid_dims = dims;
         let ncell = dims[0] * dims[1] * dims[2];
         resize_roomy(&mut self.cell_of, n, 0);
+        // (a product with the reciprocal, not a division per coordinate: it rounds
+        // differently at a cell boundary by far less than the edge's margin, and the
+        // lists do not depend on which of two cells a slot falls in)
+        let inv = 1.0 / cell;
         self.cell_of
             .par_iter_mut()
             .with_min_len(4096)
@@ -347,7 +351,7 @@ impl NeighborList {
             .for_each(|(s, out)| {
                 let mut idx = [0usize; 3];
                 for a in 0..3 {
-                    idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) / cell, dims[a]);
+                    idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) * inv, dims[a]);
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
@@ -455,8 +459,12 @@ impl NeighborList {
         };
         let level = crate::simd::level();
         let skin = self.skin;
+        // (one task per chunk: chunks differ in cost, the ghosts' last ones costing almost
+        // nothing, and rayon's default split left one of two threads a third of the work;
+        // the build's other loops over chunks likewise)
         self.chunk_rows[..nchunks]
             .par_iter_mut()
+            .with_max_len(1)
             .enumerate()
             .for_each(|(c, buf)| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
@@ -493,6 +501,7 @@ impl NeighborList {
             let offsets = &self.chunk_offsets;
             self.chunk_rows[..nchunks]
                 .par_iter()
+                .with_max_len(1)
                 .enumerate()
                 .for_each(|(c, buf)| {
                     let first = c * CHUNK;
@@ -559,6 +568,7 @@ impl NeighborList {
             let (full_start, pair_start) = (&self.full_start, &self.pair_start);
             self.chunk_rows[..nchunks]
                 .par_iter()
+                .with_max_len(1)
                 .enumerate()
                 .for_each(|(c, buf)| {
                     let range = c * CHUNK..((c + 1) * CHUNK).min(n);
@@ -579,7 +589,7 @@ impl NeighborList {
                 partner: &self.partner,
                 sink_base: total_lower,
             };
-            (0..nchunks).into_par_iter().for_each(|c| {
+            (0..nchunks).into_par_iter().with_max_len(1).for_each(|c| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 let (ps, pe) = (
                     lists.pair_start[range.start] as usize,

@@ -159,6 +159,9 @@ impl SkinCheck {
         // each axis's pitch tiles the box exactly (at least `want`, so that cells two apart
         // are `want` apart; on a periodic axis also across the boundary)
         let pitch = [0, 1, 2].map(|a| len[a] / dims[a] as f64);
+        // (products with the reciprocals: a cell boundary moves by far less than the
+        // pitch's margin over `want`)
+        let inv = pitch.map(|p| 1.0 / p);
         let lo = domain.lo;
         let ncell = dims[0] * dims[1] * dims[2];
         self.cell.clear();
@@ -172,7 +175,7 @@ impl SkinCheck {
                 for a in 0..3 {
                     // (outside a bounded axis: the edge cell, which only merges more
                     // displacements into its box)
-                    idx[a] = cell_index((x[a] - lo[a]) / pitch[a], dims[a]);
+                    idx[a] = cell_index((x[a] - lo[a]) * inv[a], dims[a]);
                 }
                 *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
