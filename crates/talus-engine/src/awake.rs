@@ -8,12 +8,20 @@
 //! cores meanwhile, as MPI ranks waiting in a call do; `TALUS_NO_KEEP_AWAKE` set in the
 //! environment turns this off). Which thread runs what never changes a result.
 //!
+//! While pollers run, [`for_each_index`] (the step's and the build's loops over chunks)
+//! posts its loop for them instead of going through rayon's halves: the caller and the
+//! pollers take runs of indices from the two ends, and the caller spins, not sleeps, until
+//! the last is done.
+//!
 //! Meant for a pool that runs the simulation only: a poller stays on its worker until the
 //! guard is dropped, so work of others that such a worker was waiting on would wait too.
 
+use std::any::Any;
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::ops::Range;
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 thread_local! {
     /// Guards alive on this thread (a nested guard does nothing).
@@ -51,11 +59,16 @@ impl KeepAwake {
                         return;
                     }
                     p.fetch_add(1, Ordering::AcqRel);
+                    POLLERS.fetch_add(1, Ordering::AcqRel);
                     while !s.load(Ordering::Acquire) {
+                        if help_posted() {
+                            continue;
+                        }
                         if rayon::yield_now() != Some(rayon::Yield::Executed) {
                             std::hint::spin_loop();
                         }
                     }
+                    POLLERS.fetch_sub(1, Ordering::AcqRel);
                     p.fetch_sub(1, Ordering::AcqRel);
                 });
                 pollers = Some((stop, polling));
@@ -63,6 +76,159 @@ impl KeepAwake {
         }
         KeepAwake { pollers }
     }
+}
+
+/// Pollers running (of every live guard).
+static POLLERS: AtomicUsize = AtomicUsize::new(0);
+
+/// A loop posted by [`for_each_index`]: `f(i)` for every `i < n`.
+struct Posted {
+    f: *const (dyn Fn(usize) + Sync),
+    /// The indices not taken yet, `front..back`, as `front | back << 32`: the poster takes
+    /// them from the front, the pollers from the back, so that each works through a
+    /// contiguous run (neighbouring indices touch neighbouring memory).
+    left: AtomicU64,
+    /// Indices done.
+    done: AtomicUsize,
+    /// The first panic of a call of `f`, re-raised by the poster once all are done.
+    panic: Mutex<Option<Box<dyn Any + Send>>>,
+}
+
+impl Posted {
+    /// The next run of indices from the front (`front`) or the back, if any is left: a
+    /// share of what is left (`1 / (2 * threads)` of it, at least one index), so that
+    /// the takers meet in few steps and end together.
+    fn take(&self, front: bool, threads: u64) -> Option<Range<usize>> {
+        let mut cur = self.left.load(Ordering::Acquire);
+        loop {
+            let (f, b) = (cur & 0xffff_ffff, cur >> 32);
+            if f >= b {
+                return None;
+            }
+            let k = ((b - f) / (2 * threads)).max(1);
+            let (new, r) = if front {
+                (cur + k, f..f + k)
+            } else {
+                (cur - (k << 32), b - k..b)
+            };
+            match self
+                .left
+                .compare_exchange_weak(cur, new, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return Some(r.start as usize..r.end as usize),
+                Err(now) => cur = now,
+            }
+        }
+    }
+
+    /// Takes runs of indices and calls `f` on them until none are left. A panic of `f` is
+    /// kept (the first one) and the index counted as done, so that the poster never waits
+    /// for an index that will not finish, and re-raises it.
+    fn work(&self, front: bool) {
+        let threads = POLLERS.load(Ordering::Acquire) as u64 + 1;
+        while let Some(r) = self.take(front, threads) {
+            let k = r.len();
+            for i in r {
+                // SAFETY: the closure outlives the posting (the poster waits for every
+                // index to be done and every poller to leave).
+                let f = unsafe { &*self.f };
+                if let Err(e) = std::panic::catch_unwind(AssertUnwindSafe(|| f(i))) {
+                    let mut p = self.panic.lock().unwrap_or_else(|e| e.into_inner());
+                    p.get_or_insert(e);
+                }
+            }
+            self.done.fetch_add(k, Ordering::AcqRel);
+        }
+    }
+}
+
+/// The loop posted now (null: none).
+static POSTED: AtomicPtr<Posted> = AtomicPtr::new(std::ptr::null_mut());
+/// Pollers holding the posted loop.
+static HELPING: AtomicUsize = AtomicUsize::new(0);
+
+/// Takes indices of the posted loop until none are left; `false` when none was posted.
+fn help_posted() -> bool {
+    let t = POSTED.load(Ordering::Acquire);
+    if t.is_null() {
+        return false;
+    }
+    HELPING.fetch_add(1, Ordering::AcqRel);
+    // (the poster withdraws its loop, then waits for HELPING to fall to 0: a loop still
+    // posted after the count was raised stays alive until it is lowered)
+    if POSTED.load(Ordering::Acquire) == t {
+        // SAFETY: see above.
+        unsafe { &*t }.work(false);
+    }
+    HELPING.fetch_sub(1, Ordering::AcqRel);
+    true
+}
+
+/// `f(i)` for every `i < n`, in parallel. With pollers running ([`KeepAwake`]) the loop
+/// is posted: the caller takes runs of indices from the front, the pollers from the back
+/// (each run a share of what is left), and nobody sleeps, the caller spinning until the
+/// last index is done (rayon's halves left one of two threads idle for part of a loop,
+/// and the caller waiting for a stolen half could fall asleep, whose waking took tens of
+/// microseconds here). Without pollers, or inside another posted loop, rayon runs it.
+/// Which thread runs an index never changes a result. A panic of `f` is raised here once
+/// every index is done.
+pub fn for_each_index<F: Fn(usize) + Sync>(n: usize, f: F) {
+    use rayon::prelude::*;
+    if POLLERS.load(Ordering::Acquire) == 0 || n < 2 || n > u32::MAX as usize {
+        (0..n).into_par_iter().for_each(&f);
+        return;
+    }
+    let dynf: &(dyn Fn(usize) + Sync) = &f;
+    // SAFETY: the lifetime is erased for the pollers, which stop using the loop before
+    // this function returns (it waits for every index to be done, withdraws the loop,
+    // and waits for HELPING to reach 0).
+    let dynf: &'static (dyn Fn(usize) + Sync) = unsafe { std::mem::transmute(dynf) };
+    let posted = Posted {
+        f: dynf,
+        left: AtomicU64::new((n as u64) << 32),
+        done: AtomicUsize::new(0),
+        panic: Mutex::new(None),
+    };
+    let p = &posted as *const Posted as *mut Posted;
+    if POSTED
+        .compare_exchange(std::ptr::null_mut(), p, Ordering::AcqRel, Ordering::Acquire)
+        .is_err()
+    {
+        (0..n).into_par_iter().for_each(&f);
+        return;
+    }
+    posted.work(true);
+    while posted.done.load(Ordering::Acquire) < n {
+        std::hint::spin_loop();
+    }
+    POSTED.store(std::ptr::null_mut(), Ordering::Release);
+    while HELPING.load(Ordering::Acquire) > 0 {
+        std::hint::spin_loop();
+    }
+    let panic = posted.panic.into_inner().unwrap_or_else(|e| e.into_inner());
+    if let Some(e) = panic {
+        std::panic::resume_unwind(e);
+    }
+}
+
+/// `f(i, &mut items[i])` for every item, in parallel as [`for_each_index`].
+pub(crate) fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F) {
+    let n = items.len();
+    let shared = crate::shared::SharedMut::new(items);
+    // SAFETY: every index is taken once.
+    for_each_index(n, |i| f(i, unsafe { shared.get_mut(i) }));
+}
+
+/// `out[i] = f(i)` for every `i < n`, in parallel as [`for_each_index`] (`out` is resized
+/// to `n`, keeping its room between calls); the caller reduces `out` in order.
+pub(crate) fn map_into<R: Send + Clone, F: Fn(usize) -> R + Sync>(
+    n: usize,
+    out: &mut Vec<R>,
+    fill: R,
+    f: F,
+) {
+    crate::shared::resize_roomy(out, n, fill);
+    for_each_mut(&mut out[..n], |i, o| *o = f(i));
 }
 
 impl Default for KeepAwake {
@@ -116,5 +282,82 @@ mod tests {
         }
         // outside a pool: nothing to do
         drop(KeepAwake::new());
+    }
+
+    /// Every index of a posted loop runs once, with and without pollers, on pools of one
+    /// to three threads, for short and long loops and a loop inside a loop.
+    #[test]
+    fn every_index_runs_once() {
+        use std::sync::atomic::AtomicU32;
+        for threads in 1..=3 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                for awake in [false, true] {
+                    let _k = awake.then(KeepAwake::new);
+                    for n in [0usize, 1, 2, 3, 7, 100, 5000] {
+                        let seen: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+                        for_each_index(n, |i| {
+                            seen[i].fetch_add(1, Ordering::Relaxed);
+                        });
+                        assert!(
+                            seen.iter().all(|c| c.load(Ordering::Relaxed) == 1),
+                            "n = {n}"
+                        );
+                    }
+                    let seen: Vec<AtomicU32> = (0..300).map(|_| AtomicU32::new(0)).collect();
+                    for_each_index(30, |i| {
+                        for_each_index(10, |j| {
+                            seen[10 * i + j].fetch_add(1, Ordering::Relaxed);
+                        })
+                    });
+                    assert!(seen.iter().all(|c| c.load(Ordering::Relaxed) == 1));
+                    let mut v = vec![0usize; 1000];
+                    for_each_mut(&mut v, |i, x| *x = 2 * i);
+                    assert!(v.iter().enumerate().all(|(i, &x)| x == 2 * i));
+                    let mut out = Vec::new();
+                    map_into(77, &mut out, 0usize, |i| i * i);
+                    assert_eq!(out, (0..77).map(|i| i * i).collect::<Vec<_>>());
+                }
+            });
+        }
+    }
+
+    /// A panic in a loop reaches the caller (a posted loop's once every index is done),
+    /// and the next loop runs as usual.
+    #[test]
+    fn a_panic_reaches_the_caller() {
+        use std::sync::atomic::AtomicU32;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let _k = KeepAwake::new();
+            let ran = AtomicU32::new(0);
+            let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                for_each_index(200, |i| {
+                    ran.fetch_add(1, Ordering::Relaxed);
+                    if i == 137 {
+                        panic!("index {i}");
+                    }
+                })
+            }));
+            let msg = r.expect_err("the panic is raised");
+            assert_eq!(
+                msg.downcast_ref::<String>().map(|s| s.as_str()),
+                Some("index 137")
+            );
+            // (all 200 ran when posted; rayon, which runs the loop when another test's
+            // loop is posted meanwhile, may stop early)
+            assert!((1..=200).contains(&ran.load(Ordering::Relaxed)));
+            let sum = AtomicUsize::new(0);
+            for_each_index(100, |i| {
+                sum.fetch_add(i, Ordering::Relaxed);
+            });
+            assert_eq!(sum.load(Ordering::Relaxed), 4950);
+        });
     }
 }

@@ -459,28 +459,24 @@ impl NeighborList {
         };
         let level = crate::simd::level();
         let skin = self.skin;
-        // (one task per chunk: chunks differ in cost, the ghosts' last ones costing almost
-        // nothing, and rayon's default split left one of two threads a third of the work;
+        // (chunks taken one at a time: they differ in cost, the ghosts' last ones costing
+        // almost nothing, and rayon's halves left one of two threads a third of the work;
         // the build's other loops over chunks likewise)
-        self.chunk_rows[..nchunks]
-            .par_iter_mut()
-            .with_max_len(1)
-            .enumerate()
-            .for_each(|(c, buf)| {
-                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-                #[cfg(target_arch = "x86_64")]
-                match level {
-                    // SAFETY: the CPU has the features (checked at run time).
-                    crate::simd::Level::Avx512 => {
-                        return unsafe { full_rows_chunk_avx512(p, &grid, skin, range, buf) }
-                    }
-                    crate::simd::Level::Avx2 => {
-                        return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) }
-                    }
-                    crate::simd::Level::Scalar => {}
+        crate::awake::for_each_mut(&mut self.chunk_rows[..nchunks], |c, buf| {
+            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+            #[cfg(target_arch = "x86_64")]
+            match level {
+                // SAFETY: the CPU has the features (checked at run time).
+                crate::simd::Level::Avx512 => {
+                    return unsafe { full_rows_chunk_avx512(p, &grid, skin, range, buf) }
                 }
-                full_rows_chunk(p, &grid, skin, range, buf, Scan::Scalar)
-            });
+                crate::simd::Level::Avx2 => {
+                    return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) }
+                }
+                crate::simd::Level::Scalar => {}
+            }
+            full_rows_chunk(p, &grid, skin, range, buf, Scan::Scalar)
+        });
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR: the chunks' offsets (each chunk counted its
         //    rows' entries and owned pairs, the tail of each row, while they were in cache)
@@ -499,27 +495,25 @@ impl NeighborList {
             let fs = SharedMut::new(&mut self.full_start);
             let ps = SharedMut::new(&mut self.pair_start);
             let offsets = &self.chunk_offsets;
-            self.chunk_rows[..nchunks]
-                .par_iter()
-                .with_max_len(1)
-                .enumerate()
-                .for_each(|(c, buf)| {
-                    let first = c * CHUNK;
-                    // SAFETY: chunk c writes the starts of its own rows only.
-                    let (f, q) = unsafe {
-                        (
-                            fs.range(first, first + buf.counts.len()),
-                            ps.range(first, first + buf.counts.len()),
-                        )
-                    };
-                    let (mut t, mut tp) = offsets[c];
-                    for (r, (&cnt, &h)) in buf.counts.iter().zip(&buf.higher).enumerate() {
-                        f[r] = t;
-                        q[r] = tp;
-                        t += cnt;
-                        tp += h;
-                    }
-                });
+            let chunk_rows = &self.chunk_rows;
+            crate::awake::for_each_index(nchunks, |c| {
+                let buf = &chunk_rows[c];
+                let first = c * CHUNK;
+                // SAFETY: chunk c writes the starts of its own rows only.
+                let (f, q) = unsafe {
+                    (
+                        fs.range(first, first + buf.counts.len()),
+                        ps.range(first, first + buf.counts.len()),
+                    )
+                };
+                let (mut t, mut tp) = offsets[c];
+                for (r, (&cnt, &h)) in buf.counts.iter().zip(&buf.higher).enumerate() {
+                    f[r] = t;
+                    q[r] = tp;
+                    t += cnt;
+                    tp += h;
+                }
+            });
         }
         let (total, total_pairs) = (total as usize, total_pairs as usize);
         resize_roomy(&mut self.full_slot, total, 0);
@@ -566,17 +560,15 @@ impl NeighborList {
                 extra: &self.extra_history,
             };
             let (full_start, pair_start) = (&self.full_start, &self.pair_start);
-            self.chunk_rows[..nchunks]
-                .par_iter()
-                .with_max_len(1)
-                .enumerate()
-                .for_each(|(c, buf)| {
-                    let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-                    // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
-                    unsafe {
-                        place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types)
-                    }
-                });
+            let chunk_rows = &self.chunk_rows;
+            crate::awake::for_each_index(nchunks, |c| {
+                let buf = &chunk_rows[c];
+                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
+                unsafe {
+                    place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types)
+                }
+            });
         }
         lap(3, &mut times);
         // 4. where each pair's force goes in its partner's row
@@ -589,7 +581,7 @@ impl NeighborList {
                 partner: &self.partner,
                 sink_base: total_lower,
             };
-            (0..nchunks).into_par_iter().with_max_len(1).for_each(|c| {
+            crate::awake::for_each_index(nchunks, |c| {
                 let range = c * CHUNK..((c + 1) * CHUNK).min(n);
                 let (ps, pe) = (
                     lists.pair_start[range.start] as usize,

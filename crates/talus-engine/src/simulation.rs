@@ -201,6 +201,12 @@ pub struct Simulation {
     /// Which locals stay at a rebuild (outflow and deletions), kept between builds.
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
+    /// Per chunk: the largest displacement of an integration.
+    chunk_f64: Vec<f64>,
+    /// Per chunk: the lowest id with a non-finite state.
+    chunk_ids: Vec<Option<u64>>,
+    /// Per chunk: the walls' worst overlap and the lowest id with a non-finite force.
+    chunk_walls: Vec<(f64, (u64, u64), Option<u64>)>,
     touching: TouchingStore,
     chunk_bounds: Vec<usize>,
     /// The domain decomposition when the simulation runs on several processes.
@@ -248,6 +254,9 @@ impl Simulation {
             scratch: PermuteScratch::default(),
             keep: Vec::new(),
             chunk_stats: Vec::new(),
+            chunk_f64: Vec::new(),
+            chunk_ids: Vec::new(),
+            chunk_walls: Vec::new(),
             touching: TouchingStore::default(),
             chunk_bounds: Vec::new(),
             decomp: None,
@@ -638,26 +647,38 @@ impl Simulation {
         let n = self.particles.n_local;
         let p = &mut self.particles;
         let (kick, frozen, f, t, xb) = (&self.kick, &p.frozen, &p.force, &p.torque, &p.x_at_build);
-        p.x[..n]
-            .par_chunks_mut(CHUNK)
-            .zip(p.v[..n].par_chunks_mut(CHUNK))
-            .zip(p.omega[..n].par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, ((x, v), w))| {
-                let r = c * CHUNK..c * CHUNK + x.len();
-                initial_integrate_chunk(
-                    dt,
-                    &kick[r.clone()],
-                    &frozen[r.clone()],
-                    &f[r.clone()],
-                    &t[r.clone()],
-                    &xb[r],
-                    x,
-                    v,
-                    w,
+        let (xs, vs, ws) = (
+            SharedMut::new(&mut p.x[..n]),
+            SharedMut::new(&mut p.v[..n]),
+            SharedMut::new(&mut p.omega[..n]),
+        );
+        let nchunks = n.div_ceil(CHUNK);
+        crate::awake::map_into(nchunks, &mut self.chunk_f64, 0.0, |c| {
+            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            // SAFETY: chunk c's own particles.
+            let (x, v, w) = unsafe {
+                (
+                    xs.range(r.start, r.end),
+                    vs.range(r.start, r.end),
+                    ws.range(r.start, r.end),
                 )
-            })
-            .reduce(|| 0.0, f64::max)
+            };
+            initial_integrate_chunk(
+                dt,
+                &kick[r.clone()],
+                &frozen[r.clone()],
+                &f[r.clone()],
+                &t[r.clone()],
+                &xb[r],
+                x,
+                v,
+                w,
+            )
+        });
+        self.chunk_f64[..nchunks]
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
     }
 
     /// Second half-kick of the locals; flags non-finite states.
@@ -665,24 +686,27 @@ impl Simulation {
         let n = self.particles.n_local;
         let p = &mut self.particles;
         let (kick, frozen, f, t, x, id) = (&self.kick, &p.frozen, &p.force, &p.torque, &p.x, &p.id);
-        let bad = p.v[..n]
-            .par_chunks_mut(CHUNK)
-            .zip(p.omega[..n].par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, (v, w))| {
-                let r = c * CHUNK..c * CHUNK + v.len();
-                final_integrate_chunk(
-                    &kick[r.clone()],
-                    &frozen[r.clone()],
-                    &f[r.clone()],
-                    &t[r.clone()],
-                    &x[r.clone()],
-                    &id[r],
-                    v,
-                    w,
-                )
-            })
-            .reduce(|| None, min_id);
+        let (vs, ws) = (
+            SharedMut::new(&mut p.v[..n]),
+            SharedMut::new(&mut p.omega[..n]),
+        );
+        let nchunks = n.div_ceil(CHUNK);
+        crate::awake::map_into(nchunks, &mut self.chunk_ids, None, |c| {
+            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            // SAFETY: chunk c's own particles.
+            let (v, w) = unsafe { (vs.range(r.start, r.end), ws.range(r.start, r.end)) };
+            final_integrate_chunk(
+                &kick[r.clone()],
+                &frozen[r.clone()],
+                &f[r.clone()],
+                &t[r.clone()],
+                &x[r.clone()],
+                &id[r],
+                v,
+                w,
+            )
+        });
+        let bad = self.chunk_ids[..nchunks].iter().copied().fold(None, min_id);
         if bad.is_some() {
             self.stats.nonfinite = min_id(self.stats.nonfinite, bad);
         }
@@ -907,40 +931,37 @@ impl Simulation {
             };
             let bounds = &self.chunk_bounds;
             let touching_store = TouchingShared::new(&mut self.touching);
-            self.chunk_stats[..nchunks]
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(c, st)| {
-                    let (first, last) = (bounds[c], bounds[c + 1]);
-                    let (ps, pe) = (
-                        rows.pair_start[first] as usize,
-                        rows.pair_start[last] as usize,
-                    );
-                    // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
-                    // rows belong to that chunk only, and every pair writes its own entry of
-                    // `lower` (partner positions are distinct).
-                    let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
-                    let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
-                    // SAFETY: chunk c's window starts after the windows of the chunks before
-                    // it (their pairs and four spare entries each).
-                    let mut touching = unsafe { touching_store.window(ps + 4 * c, pe - ps + 4) };
-                    *st = unsafe {
-                        pair_rows_chunk(
-                            &state,
-                            table,
-                            &rows,
-                            first,
-                            hist,
-                            live,
-                            &lower,
-                            fc,
-                            tc,
-                            &mut touching,
-                            update,
-                            dt,
-                        )
-                    };
-                });
+            crate::awake::for_each_mut(&mut self.chunk_stats[..nchunks], |c, st| {
+                let (first, last) = (bounds[c], bounds[c + 1]);
+                let (ps, pe) = (
+                    rows.pair_start[first] as usize,
+                    rows.pair_start[last] as usize,
+                );
+                // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
+                // rows belong to that chunk only, and every pair writes its own entry of
+                // `lower` (partner positions are distinct).
+                let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
+                let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
+                // SAFETY: chunk c's window starts after the windows of the chunks before
+                // it (their pairs and four spare entries each).
+                let mut touching = unsafe { touching_store.window(ps + 4 * c, pe - ps + 4) };
+                *st = unsafe {
+                    pair_rows_chunk(
+                        &state,
+                        table,
+                        &rows,
+                        first,
+                        hist,
+                        live,
+                        &lower,
+                        fc,
+                        tc,
+                        &mut touching,
+                        update,
+                        dt,
+                    )
+                };
+            });
         }
         let mut stats = StepStats {
             max_overlap_ids: (u64::MAX, u64::MAX),
@@ -956,13 +977,18 @@ impl Simulation {
         // 2. every particle adds what its lower-id partners wrote for it, in id order
         let radius = &p.radius;
         let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
-        p.force[..n]
-            .par_chunks_mut(CHUNK)
-            .zip(p.torque[..n].par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(c, (fc, tc))| {
+        {
+            let (fs, ts) = (
+                SharedMut::new(&mut p.force[..n]),
+                SharedMut::new(&mut p.torque[..n]),
+            );
+            crate::awake::for_each_index(n.div_ceil(CHUNK), |c| {
+                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+                // SAFETY: chunk c's own particles.
+                let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
                 gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc)
             });
+        }
         let t2 = self.timers.lap(Phase::Pair, t1);
         // gravity, walls, freezing
         let walls = &self.config.domain.walls;
@@ -980,19 +1006,25 @@ impl Simulation {
             omega: &p.omega,
             id: &p.id,
         };
-        let (frac, ids, nonfinite) = p.force[..n]
-            .par_chunks_mut(CHUNK)
-            .zip(p.torque[..n].par_chunks_mut(CHUNK))
-            .enumerate()
-            .map(|(c, (fc, tc))| {
-                // SAFETY: chunk c owns the wall histories of its particles only.
-                let (a, b) = (c * CHUNK * nw, (c * CHUNK + fc.len()) * nw);
-                let (wh, wf) = unsafe { (wall_history.range(a, b), wall_force.range(a, b)) };
-                body_forces_chunk(c * CHUNK, &view, walls, g, wh, wf, fc, tc, update, dt)
-            })
-            .reduce(
-                || (0.0, (u64::MAX, u64::MAX), None),
-                |a, b| {
+        let (fs, ts) = (
+            SharedMut::new(&mut p.force[..n]),
+            SharedMut::new(&mut p.torque[..n]),
+        );
+        let nchunks = n.div_ceil(CHUNK);
+        let none = (0.0, (u64::MAX, u64::MAX), None);
+        crate::awake::map_into(nchunks, &mut self.chunk_walls, none, |c| {
+            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            // SAFETY: chunk c owns its particles and their wall histories only.
+            let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
+            let (a, b) = (r.start * nw, r.end * nw);
+            let (wh, wf) = unsafe { (wall_history.range(a, b), wall_force.range(a, b)) };
+            body_forces_chunk(c * CHUNK, &view, walls, g, wh, wf, fc, tc, update, dt)
+        });
+        let (frac, ids, nonfinite) =
+            self.chunk_walls[..nchunks]
+                .iter()
+                .copied()
+                .fold(none, |a, b| {
                     let mut s = StepStats {
                         max_overlap_fraction: a.0,
                         max_overlap_ids: a.1,
@@ -1000,8 +1032,7 @@ impl Simulation {
                     };
                     worse_overlap(&mut s, b.0, b.1);
                     (s.max_overlap_fraction, s.max_overlap_ids, min_id(a.2, b.2))
-                },
-            );
+                });
         worse_overlap(&mut stats, frac, ids);
         stats.nonfinite = nonfinite;
         self.stats = stats;

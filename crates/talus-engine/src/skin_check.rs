@@ -296,27 +296,26 @@ impl SkinCheck {
         {
             let boxes = SharedMut::new(&mut self.boxes);
             let (order, xb, first) = (&self.order, &self.x_build, &self.first);
-            self.used
-                .par_chunks(CELLS_PER_TASK)
-                .enumerate()
-                .for_each(|(t, cells)| {
-                    for (k, &c) in cells.iter().enumerate() {
-                        let u = t * CELLS_PER_TASK + k;
-                        let mut b = EMPTY;
-                        for m in first[u] as usize..first[u + 1] as usize {
-                            let (xi, x0) = (x[order[m] as usize], xb[m]);
-                            let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
-                            for (a, &da) in d.iter().enumerate() {
-                                b.lo[a] = b.lo[a].min(da);
-                                b.hi[a] = b.hi[a].max(da);
-                            }
-                            b.reach = b.reach.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            let used = &self.used;
+            crate::awake::for_each_index(used.len().div_ceil(CELLS_PER_TASK), |t| {
+                let cells = &used[t * CELLS_PER_TASK..((t + 1) * CELLS_PER_TASK).min(used.len())];
+                for (k, &c) in cells.iter().enumerate() {
+                    let u = t * CELLS_PER_TASK + k;
+                    let mut b = EMPTY;
+                    for m in first[u] as usize..first[u + 1] as usize {
+                        let (xi, x0) = (x[order[m] as usize], xb[m]);
+                        let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
+                        for (a, &da) in d.iter().enumerate() {
+                            b.lo[a] = b.lo[a].min(da);
+                            b.hi[a] = b.hi[a].max(da);
                         }
-                        b.reach = b.reach.sqrt();
-                        // SAFETY: the used cells are distinct and every task has its own.
-                        unsafe { *boxes.get_mut(c as usize) = b };
+                        b.reach = b.reach.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
                     }
-                });
+                    b.reach = b.reach.sqrt();
+                    // SAFETY: the used cells are distinct and every task has its own.
+                    unsafe { *boxes.get_mut(c as usize) = b };
+                }
+            });
         }
         if let Some(comm) = comm {
             self.merge(comm);
