@@ -211,6 +211,15 @@ pub fn for_each_index<F: Fn(usize) + Sync>(n: usize, f: F) {
     }
 }
 
+/// `f(range)` for the consecutive blocks of `block` indices covering `0..len`, in parallel
+/// as [`for_each_index`].
+pub(crate) fn for_each_block<F: Fn(Range<usize>) + Sync>(len: usize, block: usize, f: F) {
+    let block = block.max(1);
+    for_each_index(len.div_ceil(block), |b| {
+        f(b * block..((b + 1) * block).min(len))
+    });
+}
+
 /// `f(i, &mut items[i])` for every item, in parallel as [`for_each_index`].
 pub(crate) fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F) {
     let n = items.len();

@@ -28,11 +28,13 @@
 use crate::particles::{Particles, NONE};
 use crate::shared::{cell_index, count_in_parts, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::{Vec3, ZERO};
-use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
+
+/// Elements per parallel block of the simple per-element loops.
+pub(crate) const BLOCK: usize = 4096;
 
 /// What the pair kernel needs of a pair that does not change between builds.
 /// `#[repr(C)]`: the AVX2 kernel gathers its fields as `f64` number 0, 1, 2 of a
@@ -124,6 +126,8 @@ pub struct NeighborList {
     binned: Binned,
     chunk_rows: Vec<ChunkRows>,
     chunk_offsets: Vec<(u32, u32)>,
+    /// Bounding box of each block of slots (binning).
+    block_boxes: Vec<(Vec3, Vec3)>,
     /// Start of each local's full row (`n_local + 1` entries).
     pub full_start: Vec<u32>,
     /// Partner slot of each full-row entry.
@@ -293,29 +297,25 @@ impl NeighborList {
         let n = p.n_slots();
         // bounding box (min and max are exact, so the parallel reduction gives the same
         // result in any order)
-        let (lo, hi) = (0..n)
-            .into_par_iter()
-            .with_min_len(4096)
-            .fold(
-                || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-                |(mut lo, mut hi), s| {
-                    for a in 0..3 {
-                        let c = p.x[s][a] + p.shift[s][a];
-                        lo[a] = lo[a].min(c);
-                        hi[a] = hi[a].max(c);
-                    }
-                    (lo, hi)
-                },
+        let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let blocks = n.div_ceil(BLOCK);
+        crate::awake::map_into(blocks, &mut self.block_boxes, empty, |b| {
+            let (mut lo, mut hi) = empty;
+            for s in b * BLOCK..((b + 1) * BLOCK).min(n) {
+                for a in 0..3 {
+                    let c = p.x[s][a] + p.shift[s][a];
+                    lo[a] = lo[a].min(c);
+                    hi[a] = hi[a].max(c);
+                }
+            }
+            (lo, hi)
+        });
+        let (lo, hi) = self.block_boxes[..blocks].iter().fold(empty, |a, b| {
+            (
+                std::array::from_fn(|k| a.0[k].min(b.0[k])),
+                std::array::from_fn(|k| a.1[k].max(b.1[k])),
             )
-            .reduce(
-                || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-                |a, b| {
-                    (
-                        std::array::from_fn(|k| a.0[k].min(b.0[k])),
-                        std::array::from_fn(|k| a.1[k].max(b.1[k])),
-                    )
-                },
-            );
+        });
         let (mut lo, mut hi) = (lo, hi);
         if n == 0 {
             lo = ZERO;
@@ -344,17 +344,20 @@ impl NeighborList {
         // differently at a cell boundary by far less than the edge's margin, and the
         // lists do not depend on which of two cells a slot falls in)
         let inv = 1.0 / cell;
-        self.cell_of
-            .par_iter_mut()
-            .with_min_len(4096)
-            .enumerate()
-            .for_each(|(s, out)| {
-                let mut idx = [0usize; 3];
-                for a in 0..3 {
-                    idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) * inv, dims[a]);
+        {
+            let cell_of = SharedMut::new(&mut self.cell_of);
+            crate::awake::for_each_block(n, BLOCK, |r| {
+                // SAFETY: every block writes its own slots.
+                let out = unsafe { cell_of.range(r.start, r.end) };
+                for (s, out) in r.zip(out) {
+                    let mut idx = [0usize; 3];
+                    for a in 0..3 {
+                        idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) * inv, dims[a]);
+                    }
+                    *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
                 }
-                *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
+        }
         // A counting sort, in parallel over contiguous parts of the slots: each part
         // counts its slots per cell, a cell's slots go part after part, so every cell
         // lists its slots in increasing order whatever the number of parts (the result is
@@ -390,28 +393,25 @@ impl NeighborList {
                 SharedMut::new(&mut b.z),
                 SharedMut::new(&mut b.r),
             );
-            self.part_counts[..parts]
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(k, place)| {
-                    let first = (k * per).min(n);
-                    let mine = &cell_of[first..((k + 1) * per).min(n)];
-                    for (s, &c) in (first..).zip(mine) {
-                        let c = c as usize;
-                        let at = place[c] as usize;
-                        place[c] += 1;
-                        let (x, sh) = (p.x[s], p.shift[s]);
-                        // SAFETY: the places of the parts and cells are disjoint ranges
-                        // covering 0..n, and each place is taken once.
-                        unsafe {
-                            *slots.get_mut(at) = s as u32;
-                            *bx.get_mut(at) = x[0] + sh[0];
-                            *by.get_mut(at) = x[1] + sh[1];
-                            *bz.get_mut(at) = x[2] + sh[2];
-                            *br.get_mut(at) = p.radius[s];
-                        }
+            crate::awake::for_each_mut(&mut self.part_counts[..parts], |k, place| {
+                let first = (k * per).min(n);
+                let mine = &cell_of[first..((k + 1) * per).min(n)];
+                for (s, &c) in (first..).zip(mine) {
+                    let c = c as usize;
+                    let at = place[c] as usize;
+                    place[c] += 1;
+                    let (x, sh) = (p.x[s], p.shift[s]);
+                    // SAFETY: the places of the parts and cells are disjoint ranges
+                    // covering 0..n, and each place is taken once.
+                    unsafe {
+                        *slots.get_mut(at) = s as u32;
+                        *bx.get_mut(at) = x[0] + sh[0];
+                        *by.get_mut(at) = x[1] + sh[1];
+                        *bz.get_mut(at) = x[2] + sh[2];
+                        *br.get_mut(at) = p.radius[s];
                     }
-                });
+                }
+            });
         }
         // padding read (and masked off) by the vector scan's last group of four
         for v in [&mut b.x, &mut b.y, &mut b.z, &mut b.r] {

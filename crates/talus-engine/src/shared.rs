@@ -85,7 +85,6 @@ pub(crate) fn count_in_parts(
     ncell: usize,
     counts: &mut Vec<Vec<u32>>,
 ) -> (usize, usize) {
-    use rayon::prelude::*;
     let n = cells.len();
     let parts = if n < 16384 {
         1
@@ -96,16 +95,13 @@ pub(crate) fn count_in_parts(
     if counts.len() < parts {
         counts.resize_with(parts, Vec::new);
     }
-    counts[..parts]
-        .par_iter_mut()
-        .enumerate()
-        .for_each(|(k, cnt)| {
-            cnt.clear();
-            resize_roomy(cnt, ncell, 0);
-            for &c in &cells[(k * per).min(n)..((k + 1) * per).min(n)] {
-                cnt[c as usize] += 1;
-            }
-        });
+    crate::awake::for_each_mut(&mut counts[..parts], |k, cnt| {
+        cnt.clear();
+        resize_roomy(cnt, ncell, 0);
+        for &c in &cells[(k * per).min(n)..((k + 1) * per).min(n)] {
+            cnt[c as usize] += 1;
+        }
+    });
     (parts, per)
 }
 

@@ -28,7 +28,6 @@ use crate::shared::SharedMut;
 use crate::skin_check::{NeighborCheck, SkinCheck};
 use crate::timers::{Phase, Timers};
 use crate::vec3::{Vec3, ZERO};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -721,10 +720,15 @@ impl Simulation {
         p.clear_ghosts();
         let dom = &self.config.domain;
         let n = p.n_local;
-        p.x[..n]
-            .par_iter_mut()
-            .with_min_len(4096)
-            .for_each(|x| dom.wrap(x));
+        {
+            let xs = SharedMut::new(&mut p.x[..n]);
+            crate::awake::for_each_block(n, crate::neighbor::BLOCK, |r| {
+                // SAFETY: every block writes its own locals.
+                for x in unsafe { xs.range(r.start, r.end) } {
+                    dom.wrap(x);
+                }
+            });
+        }
         // outflow regions and requested deletions
         let (mut out_n, mut del_n) = (0u64, 0u64);
         // masses summed in id order, so the total depends neither on the array order nor
@@ -836,16 +840,17 @@ impl Simulation {
         let dtfrotate = dtf / 0.4;
         let p = &self.particles;
         crate::shared::resize_roomy(&mut self.kick, p.n_local, Kick::default());
-        self.kick
-            .par_iter_mut()
-            .with_min_len(4096)
-            .enumerate()
-            .for_each(|(i, k)| {
+        let kick = SharedMut::new(&mut self.kick);
+        crate::awake::for_each_block(p.n_local, crate::neighbor::BLOCK, |r| {
+            // SAFETY: every block writes its own locals.
+            let out = unsafe { kick.range(r.start, r.end) };
+            for (i, k) in r.zip(out) {
                 *k = Kick {
                     linear: dtf / p.mass[i],
                     angular: dtfrotate / (p.radius[i] * p.radius[i] * p.mass[i]),
                 }
-            });
+            }
+        });
     }
 
     /// Rebuilds ghosts and lists from the positions of the last build (restore): the

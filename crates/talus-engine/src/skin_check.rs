@@ -29,7 +29,6 @@ use crate::comm::{Comm, Reader, Writer};
 use crate::domain::Domain;
 use crate::shared::{cell_index, count_in_parts, reserve_roomy, resize_roomy, SharedMut};
 use crate::vec3::Vec3;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How a step decides that the neighbour lists must be rebuilt.
@@ -166,19 +165,22 @@ impl SkinCheck {
         let ncell = dims[0] * dims[1] * dims[2];
         self.cell.clear();
         resize_roomy(&mut self.cell, x_build.len(), 0);
-        self.cell
-            .par_iter_mut()
-            .with_min_len(4096)
-            .zip(x_build)
-            .for_each(|(out, x)| {
-                let mut idx = [0usize; 3];
-                for a in 0..3 {
-                    // (outside a bounded axis: the edge cell, which only merges more
-                    // displacements into its box)
-                    idx[a] = cell_index((x[a] - lo[a]) * inv[a], dims[a]);
+        {
+            let cells = SharedMut::new(&mut self.cell);
+            crate::awake::for_each_block(x_build.len(), crate::neighbor::BLOCK, |r| {
+                // SAFETY: every block writes its own locals.
+                let out = unsafe { cells.range(r.start, r.end) };
+                for (out, x) in out.iter_mut().zip(&x_build[r]) {
+                    let mut idx = [0usize; 3];
+                    for a in 0..3 {
+                        // (outside a bounded axis: the edge cell, which only merges more
+                        // displacements into its box)
+                        idx[a] = cell_index((x[a] - lo[a]) * inv[a], dims[a]);
+                    }
+                    *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
                 }
-                *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
             });
+        }
         // the locals by cell: a counting sort in parallel parts (each part counts its
         // particles per cell, and a cell takes them part after part; the order within a
         // cell does not matter, boxes being minima and maxima)
@@ -250,22 +252,19 @@ impl SkinCheck {
             SharedMut::new(&mut self.x_build),
         );
         let cell = &self.cell;
-        self.part_counts[..parts]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(k, place)| {
-                let first = (k * per).min(n);
-                for (i, &c) in (first..).zip(&cell[first..((k + 1) * per).min(n)]) {
-                    let at = place[c as usize] as usize;
-                    place[c as usize] += 1;
-                    // SAFETY: the places of the parts and cells are disjoint ranges
-                    // covering 0..n, and each place is taken once.
-                    unsafe {
-                        *order.get_mut(at) = i as u32;
-                        *xb.get_mut(at) = x_build[i];
-                    }
+        crate::awake::for_each_mut(&mut self.part_counts[..parts], |k, place| {
+            let first = (k * per).min(n);
+            for (i, &c) in (first..).zip(&cell[first..((k + 1) * per).min(n)]) {
+                let at = place[c as usize] as usize;
+                place[c as usize] += 1;
+                // SAFETY: the places of the parts and cells are disjoint ranges
+                // covering 0..n, and each place is taken once.
+                unsafe {
+                    *order.get_mut(at) = i as u32;
+                    *xb.get_mut(at) = x_build[i];
                 }
-            });
+            }
+        });
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
@@ -343,12 +342,22 @@ impl SkinCheck {
             self.suspects.swap(0, k);
             return false;
         }
-        let bad = self
-            .used
-            .par_iter()
-            .with_min_len(CELLS_PER_TASK)
-            .find_any(|c| !holds(c))
-            .copied();
+        // any failing cell (the answer does not depend on which: only the suspects' order)
+        let found = std::sync::atomic::AtomicU64::new(u64::MAX);
+        let used = &self.used;
+        crate::awake::for_each_block(used.len(), CELLS_PER_TASK, |r| {
+            use std::sync::atomic::Ordering::Relaxed;
+            if found.load(Relaxed) != u64::MAX {
+                return;
+            }
+            if let Some(&c) = used[r].iter().find(|c| !holds(c)) {
+                found.store(c as u64, Relaxed);
+            }
+        });
+        let bad = match found.into_inner() {
+            u64::MAX => None,
+            c => Some(c as u32),
+        };
         if let Some(c) = bad {
             if self.suspects.len() >= MAX_SUSPECTS {
                 self.suspects.pop();
