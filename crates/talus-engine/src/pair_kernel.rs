@@ -103,8 +103,8 @@ impl<'b> Sums<'_, 'b> {
 }
 
 /// The touching pairs of one chunk found by pass 1, in row order (structure of arrays,
-/// so that pass 2 loads four pairs' separations with one vector load each): the chunk's
-/// window of a [`TouchingStore`], room for its pairs and four spare entries.
+/// so that pass 2 loads four pairs' separations with one vector load each): a window of
+/// a [`TouchingStore`], room for the chunk's pairs and four spare entries.
 pub(crate) struct Touching<'a> {
     /// Pair index.
     q: &'a mut [u32],
@@ -120,9 +120,10 @@ pub(crate) struct Touching<'a> {
     rsq: &'a mut [f64],
 }
 
-/// Storage of the [`Touching`] windows of every chunk, sized from the total number of
-/// pairs (plus headroom), which changes little from build to build: the step loop does not
-/// allocate once it has settled. Every entry read is written first.
+/// Storage of the [`Touching`] pairs of one chunk at a time (one store per thread, reused
+/// from chunk to chunk, so that it stays in the caches; it grows to the largest chunk
+/// with some headroom, and the step loop does not allocate once it has settled). Every
+/// entry read is written first.
 #[derive(Default, Debug)]
 pub(crate) struct TouchingStore {
     q: Vec<u32>,
@@ -135,8 +136,8 @@ pub(crate) struct TouchingStore {
 }
 
 impl TouchingStore {
-    /// Makes room for `n` entries in all.
-    pub(crate) fn reserve_len(&mut self, n: usize) {
+    /// A window of `n` entries (the store grows to hold them).
+    pub(crate) fn window(&mut self, n: usize) -> Touching<'_> {
         if self.q.len() < n {
             let n = n + n / 4 + 64;
             self.q.resize(n, 0);
@@ -147,48 +148,14 @@ impl TouchingStore {
             self.dz.resize(n, 0.0);
             self.rsq.resize(n, 0.0);
         }
-    }
-}
-
-/// Shared access to a [`TouchingStore`] for chunks working on disjoint windows.
-pub(crate) struct TouchingShared<'a> {
-    q: SharedMut<'a, u32>,
-    k: SharedMut<'a, u32>,
-    j: SharedMut<'a, u32>,
-    dx: SharedMut<'a, f64>,
-    dy: SharedMut<'a, f64>,
-    dz: SharedMut<'a, f64>,
-    rsq: SharedMut<'a, f64>,
-}
-
-impl<'a> TouchingShared<'a> {
-    /// Wraps the store.
-    pub(crate) fn new(t: &'a mut TouchingStore) -> Self {
-        TouchingShared {
-            q: SharedMut::new(&mut t.q),
-            k: SharedMut::new(&mut t.k),
-            j: SharedMut::new(&mut t.j),
-            dx: SharedMut::new(&mut t.dx),
-            dy: SharedMut::new(&mut t.dy),
-            dz: SharedMut::new(&mut t.dz),
-            rsq: SharedMut::new(&mut t.rsq),
-        }
-    }
-
-    /// The window `start..start + len`.
-    ///
-    /// # Safety
-    /// Windows of concurrent callers must not overlap.
-    pub(crate) unsafe fn window(&self, start: usize, len: usize) -> Touching<'_> {
-        let e = start + len;
         Touching {
-            q: self.q.range(start, e),
-            k: self.k.range(start, e),
-            j: self.j.range(start, e),
-            dx: self.dx.range(start, e),
-            dy: self.dy.range(start, e),
-            dz: self.dz.range(start, e),
-            rsq: self.rsq.range(start, e),
+            q: &mut self.q[..n],
+            k: &mut self.k[..n],
+            j: &mut self.j[..n],
+            dx: &mut self.dx[..n],
+            dy: &mut self.dy[..n],
+            dz: &mut self.dz[..n],
+            rsq: &mut self.rsq[..n],
         }
     }
 }

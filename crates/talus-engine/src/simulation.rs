@@ -22,7 +22,7 @@ use crate::contact::ContactParams;
 use crate::decomp::Decomposition;
 use crate::domain::Domain;
 use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
-use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingShared, TouchingStore};
+use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::skin_check::{NeighborCheck, SkinCheck};
@@ -206,7 +206,6 @@ pub struct Simulation {
     chunk_ids: Vec<Option<u64>>,
     /// Per chunk: the walls' worst overlap and the lowest id with a non-finite force.
     chunk_walls: Vec<(f64, (u64, u64), Option<u64>)>,
-    touching: TouchingStore,
     chunk_bounds: Vec<usize>,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
@@ -256,7 +255,6 @@ impl Simulation {
             chunk_f64: Vec::new(),
             chunk_ids: Vec::new(),
             chunk_walls: Vec::new(),
-            touching: TouchingStore::default(),
             chunk_bounds: Vec::new(),
             decomp: None,
             kick: Vec::new(),
@@ -904,9 +902,6 @@ impl Simulation {
         self.chunk_bounds.push(n_rows);
         let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
-        // one window of the touching store per chunk: its pairs and four spare entries
-        self.touching
-            .reserve_len(self.neighbor.pair_start[n_rows] as usize + 4 * nchunks);
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
         // 1. pairs, by owner rows: the owner's sum over its higher-id partners, and each
@@ -935,7 +930,6 @@ impl Simulation {
                 id: &p.id,
             };
             let bounds = &self.chunk_bounds;
-            let touching_store = TouchingShared::new(&mut self.touching);
             crate::awake::for_each_mut(&mut self.chunk_stats[..nchunks], |c, st| {
                 let (first, last) = (bounds[c], bounds[c + 1]);
                 let (ps, pe) = (
@@ -947,25 +941,29 @@ impl Simulation {
                 // `lower` (partner positions are distinct).
                 let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                 let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
-                // SAFETY: chunk c's window starts after the windows of the chunks before
-                // it (their pairs and four spare entries each).
-                let mut touching = unsafe { touching_store.window(ps + 4 * c, pe - ps + 4) };
-                *st = unsafe {
-                    pair_rows_chunk(
-                        &state,
-                        table,
-                        &rows,
-                        first,
-                        hist,
-                        live,
-                        &lower,
-                        fc,
-                        tc,
-                        &mut touching,
-                        update,
-                        dt,
-                    )
-                };
+                // the chunk's touching pairs in this thread's store (room for its pairs and
+                // four spare entries), which stays in the caches from pass 1 to pass 2
+                *st = TOUCHING.with(|store| {
+                    let mut store = store.borrow_mut();
+                    let mut touching = store.window(pe - ps + 4);
+                    // SAFETY: as above.
+                    unsafe {
+                        pair_rows_chunk(
+                            &state,
+                            table,
+                            &rows,
+                            first,
+                            hist,
+                            live,
+                            &lower,
+                            fc,
+                            tc,
+                            &mut touching,
+                            update,
+                            dt,
+                        )
+                    }
+                });
             });
         }
         let mut stats = StepStats {
@@ -1480,6 +1478,12 @@ fn body_forces_chunk(
         }
     }
     (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
+}
+
+thread_local! {
+    /// Each thread's store of the touching pairs of the chunk it works on.
+    static TOUCHING: std::cell::RefCell<TouchingStore> =
+        std::cell::RefCell::new(TouchingStore::default());
 }
 
 /// FNV-1a, 64 bit.
