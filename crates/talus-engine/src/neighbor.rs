@@ -459,9 +459,9 @@ impl NeighborList {
         };
         let level = crate::simd::level();
         let skin = self.skin;
-        // (chunks taken one at a time: they differ in cost, the ghosts' last ones costing
-        // almost nothing, and rayon's halves left one of two threads a third of the work;
-        // the build's other loops over chunks likewise)
+        // (chunks shared out in shrinking runs by `for_each_index`: they differ in cost, the
+        // ghosts' last ones costing almost nothing, and rayon's halves left one of two
+        // threads a third of the work; the build's other loops over chunks likewise)
         crate::awake::for_each_mut(&mut self.chunk_rows[..nchunks], |c, buf| {
             let range = c * CHUNK..((c + 1) * CHUNK).min(n);
             #[cfg(target_arch = "x86_64")]
