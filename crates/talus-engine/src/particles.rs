@@ -347,10 +347,36 @@ impl Particles {
     /// Copies position, velocity and spin of every ghost from its local source (the
     /// per-step "forward communication" of a serial run).
     pub fn update_ghosts(&mut self) {
-        let n = self.n_local;
-        for g in n..self.n_slots() {
+        let (n, slots) = (self.n_local, self.n_slots());
+        // images of locals in parallel (their parents are up to date), then, in slot order,
+        // images of ghosts (parents in lower slots, so updated before them)
+        {
+            use crate::shared::SharedMut;
+            let (x, v, w) = (
+                SharedMut::new(&mut self.x),
+                SharedMut::new(&mut self.v),
+                SharedMut::new(&mut self.omega),
+            );
+            let copy_from = &self.copy_from;
+            crate::awake::for_each_block(slots - n, crate::neighbor::BLOCK, |r| {
+                for g in r.start + n..r.end + n {
+                    let s = copy_from[g] as usize;
+                    if s < n {
+                        assert!(g < x.len() && g < v.len() && g < w.len());
+                        // SAFETY: in bounds (s < n <= g); ghost g is written by this block
+                        // only, and the locals are only read here, through raw pointers.
+                        unsafe {
+                            *x.as_mut_ptr().add(g) = *x.as_mut_ptr().add(s);
+                            *v.as_mut_ptr().add(g) = *v.as_mut_ptr().add(s);
+                            *w.as_mut_ptr().add(g) = *w.as_mut_ptr().add(s);
+                        }
+                    }
+                }
+            });
+        }
+        for g in n..slots {
             let s = self.copy_from[g];
-            if s == NONE {
+            if s == NONE || (s as usize) < n {
                 continue;
             }
             let s = s as usize;
