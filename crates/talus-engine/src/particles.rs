@@ -359,8 +359,8 @@ impl Particles {
             );
             let copy_from = &self.copy_from;
             crate::awake::for_each_block(slots - n, crate::neighbor::BLOCK, |r| {
-                for g in r.start + n..r.end + n {
-                    let s = copy_from[g] as usize;
+                for (g, &s) in (r.start + n..).zip(&copy_from[r.start + n..r.end + n]) {
+                    let s = s as usize;
                     if s < n {
                         assert!(g < x.len() && g < v.len() && g < w.len());
                         // SAFETY: in bounds (s < n <= g); ghost g is written by this block
