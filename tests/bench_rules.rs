@@ -5,18 +5,10 @@
 
 use std::process::Command;
 
-fn bench(check: &str) -> String {
+/// The standard output of `talus` with `args`, which must succeed.
+fn talus(args: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_talus"))
-        .args([
-            "--threads",
-            "2",
-            "bench",
-            "heap",
-            "--steps",
-            "200",
-            "--check",
-            check,
-        ])
+        .args(args)
         .output()
         .unwrap();
     assert!(
@@ -25,6 +17,19 @@ fn bench(check: &str) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+fn bench(check: &str) -> String {
+    talus(&[
+        "--threads",
+        "2",
+        "bench",
+        "heap",
+        "--steps",
+        "200",
+        "--check",
+        check,
+    ])
 }
 
 fn field<'a>(report: &'a str, prefix: &str) -> &'a str {
@@ -65,16 +70,7 @@ fn both_rules_give_the_same_physics() {
 /// the lines it documents (no bound on the ratios: they measure the machine).
 #[test]
 fn core_scaling_report() {
-    let out = Command::new(env!("CARGO_BIN_EXE_talus"))
-        .args(["--threads", "2", "bench", "cores"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report = String::from_utf8_lossy(&out.stdout).to_string();
+    let report = talus(&["--threads", "2", "bench", "cores"]);
     assert!(report.starts_with("talus bench cores: 2 threads at once against one"));
     for name in [
         "scalar dependent multiply-add: ",
