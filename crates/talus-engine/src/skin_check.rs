@@ -291,6 +291,12 @@ impl SkinCheck {
             self.boxes[c as usize] = EMPTY;
         }
         self.merged.clear();
+        // one process: the cells that failed last time first, with fresh boxes of theirs and
+        // their neighbours' (a build often follows a failed check, and this one then
+        // fails on them without the boxes of all cells)
+        if comm.is_none() && self.suspects_fail(x, s, moved.sqrt()) {
+            return false;
+        }
         // every used cell's box, in parallel over cells (each task writes its own cells)
         {
             let boxes = SharedMut::new(&mut self.boxes);
@@ -300,17 +306,7 @@ impl SkinCheck {
                 let cells = &used[t * CELLS_PER_TASK..((t + 1) * CELLS_PER_TASK).min(used.len())];
                 for (k, &c) in cells.iter().enumerate() {
                     let u = t * CELLS_PER_TASK + k;
-                    let mut b = EMPTY;
-                    for m in first[u] as usize..first[u + 1] as usize {
-                        let (xi, x0) = (x[order[m] as usize], xb[m]);
-                        let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
-                        for (a, &da) in d.iter().enumerate() {
-                            b.lo[a] = b.lo[a].min(da);
-                            b.hi[a] = b.hi[a].max(da);
-                        }
-                        b.reach = b.reach.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-                    }
-                    b.reach = b.reach.sqrt();
+                    let b = cell_box(x, order, xb, first[u] as usize..first[u + 1] as usize);
                     // SAFETY: the used cells are distinct and every task has its own.
                     unsafe { *boxes.get_mut(c as usize) = b };
                 }
@@ -331,6 +327,25 @@ impl SkinCheck {
             Some(comm) => !comm.any(!hold),
             None => hold,
         }
+    }
+
+    /// Whether a cell remembered as failing fails again, on fresh boxes of it and of its
+    /// neighbours (which it moves to the front of the suspects).
+    fn suspects_fail(&mut self, x: &[Vec3], s: f64, far: f64) -> bool {
+        for k in 0..self.suspects.len() {
+            let c = self.suspects[k] as usize;
+            for n in self.neighbours(c).into_iter().flatten() {
+                if let Ok(u) = self.used.binary_search(&(n as u32)) {
+                    let r = self.first[u] as usize..self.first[u + 1] as usize;
+                    self.boxes[n] = cell_box(x, &self.order, &self.x_build, r);
+                }
+            }
+            if !(self.boxes[c].reach + far < s || self.cell_holds(c, s)) {
+                self.suspects.swap(0, k);
+                return true;
+            }
+        }
+        false
     }
 
     fn all_cells_hold(&mut self, s: f64, far: f64) -> bool {
@@ -403,7 +418,8 @@ impl SkinCheck {
     /// particle of the cells around it with a higher index (the pairs with lower cells
     /// are tested from those, or are settled by their reach). Cells whose reaches sum
     /// below `s` are settled without their boxes.
-    fn cell_holds(&self, c: usize, s: f64) -> bool {
+    /// The lattice cells around cell `c` (itself included; `None` beyond a bounded axis).
+    fn neighbours(&self, c: usize) -> [Option<usize>; 27] {
         let d = self.dims;
         let idx = [c % d[0], (c / d[0]) % d[1], c / (d[0] * d[1])];
         let near = |a: usize| -> [Option<usize>; 3] {
@@ -428,29 +444,55 @@ impl SkinCheck {
             [lower, Some(i), upper]
         };
         let (nx, ny, nz) = (near(0), near(1), near(2));
-        let b = &self.boxes[c];
-        for z in nz.into_iter().flatten() {
-            for y in ny.into_iter().flatten() {
-                let row = (z * d[1] + y) * d[0];
-                for x in nx.into_iter().flatten() {
-                    let n = row + x;
-                    let o = &self.boxes[n];
-                    if n < c || b.reach + o.reach < s || o.lo[0] == f64::INFINITY {
-                        continue;
-                    }
-                    let mut bound = 0.0;
-                    for a in 0..3 {
-                        let e = (b.hi[a] - o.lo[a]).max(o.hi[a] - b.lo[a]);
-                        bound += e * e;
-                    }
-                    if !below(bound, s * s) {
-                        return false;
+        let mut out = [None; 27];
+        for (k, z) in nz.iter().enumerate() {
+            for (j, y) in ny.iter().enumerate() {
+                for (i, x) in nx.iter().enumerate() {
+                    if let (Some(x), Some(y), Some(z)) = (x, y, z) {
+                        out[(k * 3 + j) * 3 + i] = Some((z * d[1] + y) * d[0] + x);
                     }
                 }
             }
         }
+        out
+    }
+
+    fn cell_holds(&self, c: usize, s: f64) -> bool {
+        let b = &self.boxes[c];
+        for n in self.neighbours(c).into_iter().flatten() {
+            let o = &self.boxes[n];
+            if n < c || b.reach + o.reach < s || o.lo[0] == f64::INFINITY {
+                continue;
+            }
+            let mut bound = 0.0;
+            for a in 0..3 {
+                let e = (b.hi[a] - o.lo[a]).max(o.hi[a] - b.lo[a]);
+                bound += e * e;
+            }
+            if !below(bound, s * s) {
+                return false;
+            }
+        }
         true
     }
+}
+
+/// The box and reach of the displacements of the locals at places `r` of `order` (their
+/// positions `x` now, `x_build` at the build in `order`).
+#[inline]
+fn cell_box(x: &[Vec3], order: &[u32], x_build: &[Vec3], r: std::ops::Range<usize>) -> CellBox {
+    let mut b = EMPTY;
+    for m in r {
+        let (xi, x0) = (x[order[m] as usize], x_build[m]);
+        let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
+        for (a, &da) in d.iter().enumerate() {
+            b.lo[a] = b.lo[a].min(da);
+            b.hi[a] = b.hi[a].max(da);
+        }
+        b.reach = b.reach.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    }
+    b.reach = b.reach.sqrt();
+    b
 }
 
 #[cfg(test)]
