@@ -204,8 +204,20 @@ pub struct Simulation {
     chunk_f64: Vec<f64>,
     /// Per chunk: the lowest id with a non-finite state.
     chunk_ids: Vec<Option<u64>>,
-    /// Per chunk: the walls' worst overlap and the lowest id with a non-finite force.
+    /// Per chunk (and per block of the near list): the walls' worst overlap and the lowest
+    /// id with a non-finite force.
     chunk_walls: Vec<(f64, (u64, u64), Option<u64>)>,
+    /// The locals that may touch a wall before the next build (slots, increasing):
+    /// those whose distance to some wall at the build was below their radius and two skins
+    /// (every displacement stays below one skin between builds).
+    near_walls: Vec<u32>,
+    /// The walls and the number of locals `near_walls` was made for.
+    near_walls_for: Vec<crate::wall::Wall>,
+    near_walls_n: usize,
+    /// Walls on every particle at every step, not on the near list (a check for tests).
+    walls_on_all: bool,
+    /// Scratch of the near list: per block of locals, its near ones.
+    near_parts: Vec<Vec<u32>>,
     chunk_bounds: Vec<usize>,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
@@ -255,6 +267,11 @@ impl Simulation {
             chunk_f64: Vec::new(),
             chunk_ids: Vec::new(),
             chunk_walls: Vec::new(),
+            near_walls: Vec::new(),
+            near_walls_for: Vec::new(),
+            near_walls_n: usize::MAX,
+            walls_on_all: false,
+            near_parts: Vec::new(),
             chunk_bounds: Vec::new(),
             decomp: None,
             kick: Vec::new(),
@@ -817,7 +834,40 @@ impl Simulation {
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
         self.place_on_lattice();
+        self.find_near_walls();
         self.refresh_kick();
+    }
+
+    /// The near list of the walls (`near_walls`) from the positions at the build: every
+    /// local within its radius and two skins of a wall (or at a NaN distance; frozen ones
+    /// too, skipped while frozen). Under either rebuild rule every displacement stays below one skin until
+    /// the next build, so the others cannot touch a wall before it.
+    fn find_near_walls(&mut self) {
+        let p = &self.particles;
+        let n = p.n_local;
+        let walls = &self.config.domain.walls;
+        let reach = 2.0 * self.config.skin;
+        let blocks = n.div_ceil(crate::neighbor::BLOCK);
+        if self.near_parts.len() < blocks {
+            self.near_parts.resize_with(blocks, Vec::new);
+        }
+        crate::awake::for_each_mut(&mut self.near_parts[..blocks], |b, out| {
+            out.clear();
+            let r = b * crate::neighbor::BLOCK..((b + 1) * crate::neighbor::BLOCK).min(n);
+            for k in r {
+                let x = p.x_at_build[k];
+                let far = |w: &crate::wall::Wall| w.distance(x).abs() > p.radius[k] + reach;
+                if !walls.iter().all(far) {
+                    out.push(k as u32);
+                }
+            }
+        });
+        self.near_walls.clear();
+        for part in &self.near_parts[..blocks] {
+            self.near_walls.extend_from_slice(part);
+        }
+        self.near_walls_for.clone_from(walls);
+        self.near_walls_n = n;
     }
 
     /// Places the locals on the relative rule's lattice by their positions at the build.
@@ -874,6 +924,7 @@ impl Simulation {
         }
         p.update_ghosts();
         self.place_on_lattice();
+        self.find_near_walls();
         self.refresh_kick();
     }
 
@@ -1015,16 +1066,53 @@ impl Simulation {
         );
         let nchunks = n.div_ceil(CHUNK);
         let none = (0.0, (u64::MAX, u64::MAX), None);
+        // the walls only on the particles that may touch one (the near list of the last
+        // build, as long as the walls are those it was made for), else on all
+        let near = self.near_walls_for == *walls && self.near_walls_n == n && !self.walls_on_all;
         crate::awake::map_into(nchunks, &mut self.chunk_walls, none, |c| {
             let r = c * CHUNK..((c + 1) * CHUNK).min(n);
             // SAFETY: chunk c owns its particles and their wall histories only.
             let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
             let (a, b) = (r.start * nw, r.end * nw);
             let (wh, wf) = unsafe { (wall_history.range(a, b), wall_force.range(a, b)) };
-            body_forces_chunk(c * CHUNK, &view, walls, g, wh, wf, fc, tc, update, dt)
+            body_forces_chunk(
+                c * CHUNK,
+                &view,
+                walls,
+                g,
+                wh,
+                wf,
+                fc,
+                tc,
+                update,
+                dt,
+                !near,
+            )
         });
+        let mut blocks = nchunks;
+        if near {
+            let list = &self.near_walls;
+            let chunk_walls = &mut self.chunk_walls;
+            let nb = list.len().div_ceil(NEAR_BLOCK);
+            crate::shared::resize_roomy(chunk_walls, nchunks + nb, none);
+            crate::awake::for_each_mut(&mut chunk_walls[nchunks..nchunks + nb], |b, out| {
+                let block = &list[b * NEAR_BLOCK..((b + 1) * NEAR_BLOCK).min(list.len())];
+                *out = near_walls_block(
+                    block,
+                    &view,
+                    walls,
+                    &wall_history,
+                    &wall_force,
+                    &fs,
+                    &ts,
+                    update,
+                    dt,
+                );
+            });
+            blocks += nb;
+        }
         let (frac, ids, nonfinite) =
-            self.chunk_walls[..nchunks]
+            self.chunk_walls[..blocks]
                 .iter()
                 .copied()
                 .fold(none, |a, b| {
@@ -1433,6 +1521,7 @@ fn body_forces_chunk(
     tc: &mut [Vec3],
     update: bool,
     dt: f64,
+    with_walls: bool,
 ) -> (f64, (u64, u64), Option<u64>) {
     let nw = walls.len();
     let mut worst = StepStats {
@@ -1464,14 +1553,10 @@ fn body_forces_chunk(
         let (m, ri) = (mass[k], radius[k]);
         let (f, tq) = (&mut fc[k], &mut tc[k]);
         *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-        for (w, (wall, h)) in walls.iter().zip(&mut wh[k * nw..(k + 1) * nw]).enumerate() {
-            if let Some((ov, fw)) = wall.apply(x[k], v[k], omega[k], ri, m, h, f, tq, update, dt) {
-                // (every touch: `contacts()` reports it, a zero overlap too)
-                wf[k * nw + w] = fw;
-                if ov > 0.0 {
-                    worse_overlap(&mut worst, ov / (2.0 * ri), (id[k], u64::MAX));
-                }
-            }
+        if with_walls {
+            let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
+            let q = (x[k], v[k], omega[k], ri, m, id[k]);
+            walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
         }
         if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
             bad = min_id(bad, Some(id[k]));
@@ -1484,6 +1569,80 @@ thread_local! {
     /// Each thread's store of the touching pairs of the chunk it works on.
     static TOUCHING: std::cell::RefCell<TouchingStore> =
         std::cell::RefCell::new(TouchingStore::default());
+}
+
+/// The walls, in order, on one particle `(x, v, omega, radius, mass, id)` with its wall
+/// histories `h` and wall forces `fw`, adding to `f`, `tq`; the worst overlap into `worst`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn walls_on(
+    walls: &[crate::wall::Wall],
+    q: (Vec3, Vec3, Vec3, f64, f64, u64),
+    h: &mut [Vec3],
+    fw: &mut [Vec3],
+    f: &mut Vec3,
+    tq: &mut Vec3,
+    update: bool,
+    dt: f64,
+    worst: &mut StepStats,
+) {
+    let (x, v, omega, ri, m, id) = q;
+    for (w, (wall, h)) in walls.iter().zip(h.iter_mut()).enumerate() {
+        if let Some((ov, force)) = wall.apply(x, v, omega, ri, m, h, f, tq, update, dt) {
+            // (every touch: `contacts()` reports it, a zero overlap too)
+            fw[w] = force;
+            if ov > 0.0 {
+                worse_overlap(worst, ov / (2.0 * ri), (id, u64::MAX));
+            }
+        }
+    }
+}
+
+/// Slots per parallel block of the walls' near list.
+const NEAR_BLOCK: usize = 256;
+
+/// The walls on the mobile locals of `near` (slots), after gravity: returns the largest
+/// wall overlap and the smallest id with a non-finite force among them.
+#[allow(clippy::too_many_arguments)]
+fn near_walls_block(
+    near: &[u32],
+    p: &WallView,
+    walls: &[crate::wall::Wall],
+    wall_history: &SharedMut<Vec3>,
+    wall_force: &SharedMut<Vec3>,
+    force: &SharedMut<Vec3>,
+    torque: &SharedMut<Vec3>,
+    update: bool,
+    dt: f64,
+) -> (f64, (u64, u64), Option<u64>) {
+    let nw = walls.len();
+    let mut worst = StepStats {
+        max_overlap_ids: (u64::MAX, u64::MAX),
+        ..Default::default()
+    };
+    let mut bad = None;
+    for &k in near {
+        let k = k as usize;
+        if p.frozen[k] {
+            continue;
+        }
+        // SAFETY: the slots of the near list are distinct, every block has its own, and
+        // the ranges are those of particle k.
+        let (h, fw, f, tq) = unsafe {
+            (
+                wall_history.range(k * nw, (k + 1) * nw),
+                wall_force.range(k * nw, (k + 1) * nw),
+                force.get_mut(k),
+                torque.get_mut(k),
+            )
+        };
+        let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], p.mass[k], p.id[k]);
+        walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
+        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
+            bad = min_id(bad, Some(p.id[k]));
+        }
+    }
+    (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
 }
 
 /// FNV-1a, 64 bit.
@@ -1574,5 +1733,78 @@ impl EngineState {
             counters: self.counters,
             builds: self.builds,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wall::{Wall, WallSide};
+
+    /// Grains thrown at the walls of a box (floor, ceiling, left and right) as fast as the
+    /// skin allows: the walls applied to the near list of each build give the same state,
+    /// bit for bit, as the walls applied to every particle at every step, and the grains do
+    /// hit the walls.
+    #[test]
+    fn the_near_list_of_the_walls_misses_no_contact() {
+        let law = ContactParams::paper_cgs();
+        let wall = |axis, position, side| Wall {
+            axis,
+            position,
+            side,
+            params: law,
+        };
+        let domain = Domain {
+            lo: [0.0, 0.0, 0.0],
+            hi: [2.0, 1.0, 2.0],
+            periodic: [false, true, false],
+            walls: vec![
+                wall(2, 0.0, WallSide::Above),
+                wall(2, 2.0, WallSide::Below),
+                wall(0, 0.0, WallSide::Above),
+                wall(0, 2.0, WallSide::Below),
+            ],
+            outflow: vec![],
+        };
+        let mut cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 1e-5, 0.01);
+        cfg.gravity = [0.0, 0.0, -981.0];
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut unit = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut parts = Vec::new();
+        for id in 0..300u64 {
+            let r = 0.04 + 0.02 * unit();
+            // speeds up to 400 cm/s: 0.004 cm a step, the skin in under three steps
+            let v = [0.0; 3].map(|_: f64| 800.0 * (unit() - 0.5));
+            parts.push(ParticleInit {
+                id,
+                kind: 0,
+                radius: r,
+                mass: ParticleInit::lammps_mass(r, 2.5),
+                x: [0.1 + 1.8 * unit(), unit(), 0.1 + 1.8 * unit()],
+                v,
+                omega: [0.0; 3],
+                frozen: false,
+            });
+        }
+        let mut near = Simulation::new(cfg.clone(), &parts);
+        let mut all = Simulation::new(cfg, &parts);
+        all.walls_on_all = true;
+        let mut touches = 0;
+        for _ in 0..600 {
+            near.step();
+            all.step();
+            touches += near.contacts().iter().filter(|c| c.b.is_none()).count();
+        }
+        assert_eq!(near.checksum(), all.checksum());
+        assert!(
+            near.neighbor.builds > 20 && touches > 100,
+            "{} builds, {touches} wall contacts",
+            near.neighbor.builds
+        );
     }
 }
