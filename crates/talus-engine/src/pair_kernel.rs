@@ -184,10 +184,7 @@ pub(crate) unsafe fn pair_rows_chunk(
     update: bool,
     dt: f64,
 ) -> StepStats {
-    let mut st = StepStats {
-        max_overlap_ids: (u64::MAX, u64::MAX),
-        ..Default::default()
-    };
+    let mut st = StepStats::none();
     // (the gathers index with 32-bit offsets: 3 per slot, 4 per pair static)
     let level =
         if p.x.len() < (i32::MAX / 3) as usize && rows.statics.len() < (i32::MAX / 4) as usize {

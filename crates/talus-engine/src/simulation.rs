@@ -130,6 +130,16 @@ pub struct StepStats {
     pub contacts: usize,
 }
 
+impl StepStats {
+    /// No contact, no overlap yet (ids `u64::MAX`), nothing non-finite.
+    pub fn none() -> Self {
+        StepStats {
+            max_overlap_ids: (u64::MAX, u64::MAX),
+            ..Default::default()
+        }
+    }
+}
+
 /// Why a simulation is not to be continued.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BlowUp {
@@ -599,10 +609,7 @@ impl Simulation {
         w.u64(self.stats.nonfinite.unwrap_or(u64::MAX));
         w.u64(self.stats.contacts as u64);
         let all = d.comm.all_gather(&w.0);
-        let mut st = StepStats {
-            max_overlap_ids: (u64::MAX, u64::MAX),
-            ..Default::default()
-        };
+        let mut st = StepStats::none();
         let mut bad = None;
         for b in &all {
             let mut r = Reader::new(b);
@@ -1017,10 +1024,7 @@ impl Simulation {
                 });
             });
         }
-        let mut stats = StepStats {
-            max_overlap_ids: (u64::MAX, u64::MAX),
-            ..Default::default()
-        };
+        let mut stats = StepStats::none();
         for (c, s) in self.chunk_stats[..nchunks].iter().enumerate() {
             if c < n_local_chunks {
                 stats.contacts += s.contacts;
@@ -1524,10 +1528,7 @@ fn body_forces_chunk(
     with_walls: bool,
 ) -> (f64, (u64, u64), Option<u64>) {
     let nw = walls.len();
-    let mut worst = StepStats {
-        max_overlap_ids: (u64::MAX, u64::MAX),
-        ..Default::default()
-    };
+    let mut worst = StepStats::none();
     let mut bad = None;
     // the chunk's slices, so that the loop indexes them without bounds checks
     let n = fc.len();
@@ -1616,10 +1617,7 @@ fn near_walls_block(
     dt: f64,
 ) -> (f64, (u64, u64), Option<u64>) {
     let nw = walls.len();
-    let mut worst = StepStats {
-        max_overlap_ids: (u64::MAX, u64::MAX),
-        ..Default::default()
-    };
+    let mut worst = StepStats::none();
     let mut bad = None;
     for &k in near {
         let k = k as usize;
