@@ -61,6 +61,20 @@ fn both_rules_give_the_same_physics() {
     );
     assert_eq!(checks(&lammps), 0.0);
     assert!(checks(&relative) > 0.0);
+    // every failed check is a build (nothing else forces one here), counted by its cause
+    let kept = number(
+        field(&relative, "neighbour checks (relative rule): ")
+            .split(", ")
+            .nth(1)
+            .unwrap(),
+    );
+    let causes: Vec<f64> = field(&relative, "failed checks: ")
+        .split(", ")
+        .map(number)
+        .collect();
+    assert_eq!(causes.len(), 3);
+    assert_eq!(checks(&relative) - kept, builds(&relative));
+    assert!(causes[0] + causes[1] <= builds(&relative));
     let (a, b) = (ke(&lammps), ke(&relative));
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");

@@ -33,6 +33,12 @@ use std::collections::HashMap;
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
 
+/// The slots of chunk `c` of `n`.
+#[inline(always)]
+pub(crate) fn chunk(c: usize, n: usize) -> std::ops::Range<usize> {
+    c * CHUNK..((c + 1) * CHUNK).min(n)
+}
+
 /// Elements per parallel block of the simple per-element loops.
 pub(crate) const BLOCK: usize = 4096;
 
@@ -463,7 +469,7 @@ impl NeighborList {
         // ghosts' last ones costing almost nothing, and rayon's halves left one of two
         // threads a third of the work; the build's other loops over chunks likewise)
         crate::awake::for_each_mut(&mut self.chunk_rows[..nchunks], |c, buf| {
-            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let range = chunk(c, n);
             #[cfg(target_arch = "x86_64")]
             match level {
                 // SAFETY: the CPU has the features (checked at run time).
@@ -563,7 +569,7 @@ impl NeighborList {
             let chunk_rows = &self.chunk_rows;
             crate::awake::for_each_index(nchunks, |c| {
                 let buf = &chunk_rows[c];
-                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let range = chunk(c, n);
                 // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
                 unsafe {
                     place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types)
@@ -582,7 +588,7 @@ impl NeighborList {
                 sink_base: total_lower,
             };
             crate::awake::for_each_index(nchunks, |c| {
-                let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let range = chunk(c, n);
                 let (ps, pe) = (
                     lists.pair_start[range.start] as usize,
                     lists.pair_start[range.end] as usize,

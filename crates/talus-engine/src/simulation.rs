@@ -21,7 +21,7 @@ use crate::comm::{CommRef, Reader, Writer};
 use crate::contact::ContactParams;
 use crate::decomp::Decomposition;
 use crate::domain::Domain;
-use crate::neighbor::{build_periodic_ghosts, NeighborList, PairForce, CHUNK};
+use crate::neighbor::{build_periodic_ghosts, chunk, NeighborList, PairForce, CHUNK};
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
@@ -221,9 +221,9 @@ pub struct Simulation {
     /// those whose distance to some wall at the build was below their radius and two skins
     /// (every displacement stays below one skin between builds).
     near_walls: Vec<u32>,
-    /// The walls and the number of locals `near_walls` was made for.
+    /// The walls `near_walls` was made for (at every build; the locals change at builds
+    /// only).
     near_walls_for: Vec<crate::wall::Wall>,
-    near_walls_n: usize,
     /// Walls on every particle at every step, not on the near list (a check for tests).
     walls_on_all: bool,
     /// Scratch of the near list: per block of locals, its near ones.
@@ -279,7 +279,6 @@ impl Simulation {
             chunk_walls: Vec::new(),
             near_walls: Vec::new(),
             near_walls_for: Vec::new(),
-            near_walls_n: usize::MAX,
             walls_on_all: false,
             near_parts: Vec::new(),
             chunk_bounds: Vec::new(),
@@ -675,7 +674,7 @@ impl Simulation {
         );
         let nchunks = n.div_ceil(CHUNK);
         crate::awake::map_into(nchunks, &mut self.chunk_f64, 0.0, |c| {
-            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let r = chunk(c, n);
             // SAFETY: chunk c's own particles.
             let (x, v, w) = unsafe {
                 (
@@ -713,7 +712,7 @@ impl Simulation {
         );
         let nchunks = n.div_ceil(CHUNK);
         crate::awake::map_into(nchunks, &mut self.chunk_ids, None, |c| {
-            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let r = chunk(c, n);
             // SAFETY: chunk c's own particles.
             let (v, w) = unsafe { (vs.range(r.start, r.end), ws.range(r.start, r.end)) };
             final_integrate_chunk(
@@ -874,7 +873,6 @@ impl Simulation {
             self.near_walls.extend_from_slice(part);
         }
         self.near_walls_for.clone_from(walls);
-        self.near_walls_n = n;
     }
 
     /// Places the locals on the relative rule's lattice by their positions at the build.
@@ -1041,7 +1039,7 @@ impl Simulation {
                 SharedMut::new(&mut p.torque[..n]),
             );
             crate::awake::for_each_index(n.div_ceil(CHUNK), |c| {
-                let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let r = chunk(c, n);
                 // SAFETY: chunk c's own particles.
                 let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
                 gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc)
@@ -1072,9 +1070,9 @@ impl Simulation {
         let none = (0.0, (u64::MAX, u64::MAX), None);
         // the walls only on the particles that may touch one (the near list of the last
         // build, as long as the walls are those it was made for), else on all
-        let near = self.near_walls_for == *walls && self.near_walls_n == n && !self.walls_on_all;
+        let near = self.near_walls_for == *walls && !self.walls_on_all;
         crate::awake::map_into(nchunks, &mut self.chunk_walls, none, |c| {
-            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let r = chunk(c, n);
             // SAFETY: chunk c owns its particles and their wall histories only.
             let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
             let (a, b) = (r.start * nw, r.end * nw);
@@ -1559,7 +1557,7 @@ fn body_forces_chunk(
             let q = (x[k], v[k], omega[k], ri, m, id[k]);
             walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
         }
-        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
+        if !finite(f, tq) {
             bad = min_id(bad, Some(id[k]));
         }
     }
@@ -1599,6 +1597,12 @@ fn walls_on(
     }
 }
 
+/// Whether a force and a torque are finite (their sum is, NaN and infinities propagating).
+#[inline(always)]
+fn finite(f: &Vec3, tq: &Vec3) -> bool {
+    (f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite()
+}
+
 /// Slots per parallel block of the walls' near list.
 const NEAR_BLOCK: usize = 256;
 
@@ -1636,7 +1640,7 @@ fn near_walls_block(
         };
         let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], p.mass[k], p.id[k]);
         walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
-        if !(f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite() {
+        if !finite(f, tq) {
             bad = min_id(bad, Some(p.id[k]));
         }
     }

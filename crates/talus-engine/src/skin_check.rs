@@ -120,6 +120,10 @@ pub struct SkinCheck {
     pub checks: u64,
     /// Checks that kept the lists (builds saved against the LAMMPS rule).
     pub kept: u64,
+    /// Checks that failed because some particle had moved a whole skin.
+    pub failed_far: u64,
+    /// Checks that failed on a cell that had failed before (retested first).
+    pub failed_suspect: u64,
     /// Seconds spent in the checks.
     pub seconds: f64,
 }
@@ -284,6 +288,7 @@ impl SkinCheck {
     fn check(&mut self, x: &[Vec3], moved: f64, comm: Option<&dyn Comm>) -> bool {
         let s = self.skin * MARGIN;
         if !below(moved, s * s) || self.dims[0] == 0 {
+            self.failed_far += 1;
             return false;
         }
         assert_eq!(x.len(), self.order.len(), "locals changed since the build");
@@ -295,6 +300,7 @@ impl SkinCheck {
         // their neighbours' (a build often follows a failed check, and this one then
         // fails on them without the boxes of all cells)
         if comm.is_none() && self.suspects_fail(x, s, moved.sqrt()) {
+            self.failed_suspect += 1;
             return false;
         }
         // every used cell's box, in parallel over cells (each task writes its own cells)
