@@ -215,8 +215,9 @@ simd_fn! {
     /// `hertz_history::force` and `history_contact`, whose lines are mirrored in order).
     /// The two history laws share one path (Hooke's Hertz factor is 1, and multiplying by
     /// 1 is exact); the branches of the law become masks: `limit_damping`, the Coulomb
-    /// test (its three-way form kept as is) and the sliding rescale, whose lanes are
-    /// computed for all four pairs and blended in where they apply.
+    /// test (LAMMPS' `sqrt(|f_s|^2) > fn`, whose outcome the scalar path's test on the
+    /// squares reproduces) and the sliding rescale, whose lanes are computed for all four
+    /// pairs, without a branch, and blended in where they apply.
     ///
     /// # Safety
     /// As [`contacts_avx2`], with `m + 4 <= n_touch` and history laws in all four lanes.
@@ -368,38 +369,21 @@ simd_fn! {
             mul!(fs[2], fs[2])
         );
         let fn_ = mul!(mu, _mm256_andnot_pd(sign, mul!(ccel, r)));
-        let fn2 = mul!(fn_, fn_);
-        let wide = _mm256_cmp_pd::<_CMP_GT_OQ>(fn2, _mm256_set1_pd(1e-290));
-        let below = _mm256_and_pd(
-            wide,
-            _mm256_cmp_pd::<_CMP_LT_OQ>(fsmag2, mul!(fn2, _mm256_set1_pd(1.0 - 4.0 * f64::EPSILON))),
-        );
-        let above = _mm256_and_pd(
-            wide,
-            _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag2, mul!(fn2, _mm256_set1_pd(1.0 + 4.0 * f64::EPSILON))),
-        );
-        // `below` and `above` exclude each other; the root decides the other lanes, and is
-        // only taken (for all four) when there is such a lane or a lane slides
-        let undecided = _mm256_movemask_pd(_mm256_or_pd(below, above)) != 0b1111;
-        let mut sliding = above;
-        let mut fsmag = zero;
-        if undecided || _mm256_movemask_pd(sliding) != 0 {
-            fsmag = _mm256_sqrt_pd(fsmag2);
-            sliding = _mm256_andnot_pd(
-                below,
-                _mm256_or_pd(above, _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_)),
-            );
-        }
-        if _mm256_movemask_pd(sliding) != 0 {
-            let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(shrmag2, zero);
-            let rescale = _mm256_and_pd(sliding, nonzero);
-            let cancel = _mm256_andnot_pd(nonzero, sliding);
-            let ratio = div!(fn_, fsmag);
-            for a in 0..3 {
-                let c = div!(mul!(mgt, vtr[a]), kt);
-                s[a] = _mm256_blendv_pd(s[a], sub!(mul!(ratio, add!(s[a], c)), c), rescale);
-                fs[a] = _mm256_andnot_pd(cancel, _mm256_blendv_pd(fs[a], mul!(fs[a], ratio), rescale));
-            }
+        // LAMMPS' test, sqrt(|f_s|^2) > fn, in every lane (the scalar path's shortcut on
+        // the squares has the same outcome; here the root is taken for all four lanes, and
+        // the rescale below computed for all four and blended in: a branch on "some lane
+        // slides", true for about half of the groups, mispredicted often enough to cost
+        // more than the root and the divisions)
+        let fsmag = _mm256_sqrt_pd(fsmag2);
+        let sliding = _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_);
+        let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(shrmag2, zero);
+        let rescale = _mm256_and_pd(sliding, nonzero);
+        let cancel = _mm256_andnot_pd(nonzero, sliding);
+        let ratio = div!(fn_, fsmag);
+        for a in 0..3 {
+            let c = div!(mul!(mgt, vtr[a]), kt);
+            s[a] = _mm256_blendv_pd(s[a], sub!(mul!(ratio, add!(s[a], c)), c), rescale);
+            fs[a] = _mm256_andnot_pd(cancel, _mm256_blendv_pd(fs[a], mul!(fs[a], ratio), rescale));
         }
         let f: [__m256d; 3] = std::array::from_fn(|a| add!(mul!(dx[a], ccel), fs[a]));
         let tor = [
