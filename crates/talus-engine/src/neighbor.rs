@@ -595,7 +595,12 @@ impl NeighborList {
                 );
                 // SAFETY: disjoint ranges per chunk.
                 let out = unsafe { partner_pos.range(ps, pe) };
-                partner_pos_chunk(p, range, &lists, out);
+                #[cfg(target_arch = "x86_64")]
+                if level == crate::simd::Level::Avx512 {
+                    // SAFETY: the CPU has the features (checked at run time).
+                    return unsafe { partner_pos_chunk_avx512(p, range, &lists, out) };
+                }
+                partner_pos_chunk(p, range, &lists, out, Count::Scalar);
             });
         }
         lap(4, &mut times);
@@ -1028,10 +1033,65 @@ unsafe fn place_rows_chunk(
     }
 }
 
+/// How [`partner_pos_chunk`] counts the smaller ids of a row.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Count {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+/// The number of ids in `ids` below `key`, without a branch on the values or, for up to
+/// eight ids with AVX-512, on the length (one masked load and compare): rows are short and
+/// their lengths vary, which a search or a loop over the row mispredicts at every pair.
+#[inline(always)]
+fn count_below(ids: &[u64], key: u64, how: Count) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if how == Count::Avx512 {
+        use std::arch::x86_64::*;
+        let (mut n, mut k) = (0usize, 0usize);
+        // SAFETY: the caller (`partner_pos_chunk_avx512`) runs with AVX-512 F; the masked
+        // loads read only ids of the slice.
+        unsafe {
+            let keyv = _mm512_set1_epi64(key as i64);
+            loop {
+                let left = ids.len() - k;
+                let m: __mmask8 = if left >= 8 { 0xff } else { (1u8 << left) - 1 };
+                let v = _mm512_maskz_loadu_epi64(m, ids.as_ptr().add(k) as *const i64);
+                n += _mm512_mask_cmplt_epu64_mask(m, v, keyv).count_ones() as usize;
+                k += 8;
+                if k >= ids.len() {
+                    return n;
+                }
+            }
+        }
+    }
+    ids.iter().map(|&id| (id < key) as usize).sum()
+}
+
+/// [`partner_pos_chunk`] with AVX-512 counts (same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl")]
+unsafe fn partner_pos_chunk_avx512(
+    p: &Particles,
+    range: std::ops::Range<usize>,
+    l: &Lists,
+    out: &mut [u32],
+) {
+    partner_pos_chunk(p, range, l, out, Count::Avx512)
+}
+
 /// For the pairs owned by the locals in `range`: the index in `lower_force` of the owner
-/// among its partner's lower-id partners.
-#[inline(never)]
-fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, out: &mut [u32]) {
+/// among its partner's lower-id partners (sorted by id, so its place is the count of
+/// smaller ids there).
+#[inline(always)]
+fn partner_pos_chunk(
+    p: &Particles,
+    range: std::ops::Range<usize>,
+    l: &Lists,
+    out: &mut [u32],
+    how: Count,
+) {
     let ps = l.pair_start[range.start] as usize;
     for i in range {
         let idi = p.id[i];
@@ -1046,9 +1106,9 @@ fn partner_pos_chunk(p: &Particles, range: std::ops::Range<usize>, l: &Lists, ou
             let j = j as usize;
             let (rs, re) = (l.full_start[j] as usize, l.full_start[j + 1] as usize);
             let lower = (re - rs) - (l.pair_start[j + 1] - l.pair_start[j]) as usize;
-            let pos = l.full_id[rs..rs + lower]
-                .binary_search(&idi)
-                .expect("neighbour rows are symmetric");
+            let row = &l.full_id[rs..rs + lower];
+            let pos = count_below(row, idi, how);
+            assert!(row.get(pos) == Some(&idi), "neighbour rows are symmetric");
             out[q - ps] = (rs + pos) as u32 - l.pair_start[j];
         }
     }
