@@ -212,11 +212,8 @@ pub struct Simulation {
     chunk_stats: Vec<StepStats>,
     /// Per chunk: the largest displacement of an integration.
     chunk_f64: Vec<f64>,
-    /// Per chunk: the lowest id with a non-finite state.
-    chunk_ids: Vec<Option<u64>>,
-    /// Per chunk (and per block of the near list): the walls' worst overlap and the lowest
-    /// id with a non-finite force.
-    chunk_walls: Vec<(f64, (u64, u64), Option<u64>)>,
+    /// Per chunk: what the end of the force computation found (see [`ChunkEnd`]).
+    chunk_ends: Vec<ChunkEnd>,
     /// The locals that may touch a wall before the next build (slots, increasing):
     /// those whose distance to some wall at the build was below their radius and two skins
     /// (every displacement stays below one skin between builds).
@@ -275,8 +272,7 @@ impl Simulation {
             keep: Vec::new(),
             chunk_stats: Vec::new(),
             chunk_f64: Vec::new(),
-            chunk_ids: Vec::new(),
-            chunk_walls: Vec::new(),
+            chunk_ends: Vec::new(),
             near_walls: Vec::new(),
             near_walls_for: Vec::new(),
             walls_on_all: false,
@@ -529,7 +525,7 @@ impl Simulation {
         }
         self.rebuild();
         let t1 = self.timers.lap(Phase::Neighbor, t0);
-        self.compute_forces(false, t1);
+        self.compute_forces(false, false, t1);
         self.ready = true;
     }
 
@@ -576,9 +572,7 @@ impl Simulation {
             self.take_comm_time(Phase::Other);
             t
         };
-        let t3 = self.compute_forces(true, t2);
-        self.final_integrate();
-        let t4 = self.timers.lap(Phase::Integrate, t3);
+        let t4 = self.compute_forces(true, true, t2);
         if self.decomp.is_some() {
             self.globalize_stats();
             self.timers.lap(Phase::Comm, t4);
@@ -699,37 +693,6 @@ impl Simulation {
             .iter()
             .copied()
             .fold(0.0, f64::max)
-    }
-
-    /// Second half-kick of the locals; flags non-finite states.
-    fn final_integrate(&mut self) {
-        let n = self.particles.n_local;
-        let p = &mut self.particles;
-        let (kick, frozen, f, t, x, id) = (&self.kick, &p.frozen, &p.force, &p.torque, &p.x, &p.id);
-        let (vs, ws) = (
-            SharedMut::new(&mut p.v[..n]),
-            SharedMut::new(&mut p.omega[..n]),
-        );
-        let nchunks = n.div_ceil(CHUNK);
-        crate::awake::map_into(nchunks, &mut self.chunk_ids, None, |c| {
-            let r = chunk(c, n);
-            // SAFETY: chunk c's own particles.
-            let (v, w) = unsafe { (vs.range(r.start, r.end), ws.range(r.start, r.end)) };
-            final_integrate_chunk(
-                &kick[r.clone()],
-                &frozen[r.clone()],
-                &f[r.clone()],
-                &t[r.clone()],
-                &x[r.clone()],
-                &id[r],
-                v,
-                w,
-            )
-        });
-        let bad = self.chunk_ids[..nchunks].iter().copied().fold(None, min_id);
-        if bad.is_some() {
-            self.stats.nonfinite = min_id(self.stats.nonfinite, bad);
-        }
     }
 
     /// Wraps, deletes, inserts, sorts, builds ghosts and lists.
@@ -935,7 +898,7 @@ impl Simulation {
 
     /// Pair forces, the per-particle sum, gravity, walls, freezing. Returns the time at
     /// which it finished.
-    fn compute_forces(&mut self, update: bool, t0: Instant) -> Instant {
+    fn compute_forces(&mut self, update: bool, finish: bool, t0: Instant) -> Instant {
         let dt = self.config.dt;
         let table = &self.config.contacts;
         let n = self.particles.n_local;
@@ -1030,93 +993,112 @@ impl Simulation {
             worse_overlap(&mut stats, s.max_overlap_fraction, s.max_overlap_ids);
         }
         let t1 = self.timers.lap(Phase::Pair, t0);
-        // 2. every particle adds what its lower-id partners wrote for it, in id order
-        let radius = &p.radius;
-        let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
-        {
-            let (fs, ts) = (
-                SharedMut::new(&mut p.force[..n]),
-                SharedMut::new(&mut p.torque[..n]),
-            );
-            crate::awake::for_each_index(n.div_ceil(CHUNK), |c| {
-                let r = chunk(c, n);
-                // SAFETY: chunk c's own particles.
-                let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
-                gather_chunk(c * CHUNK, full_start, pair_start, lower, radius, fc, tc)
-            });
-        }
-        let t2 = self.timers.lap(Phase::Pair, t1);
-        // gravity, walls, freezing
+        // 2. per chunk of locals, each particle in turn: what its lower-id partners wrote for
+        //    it (in id order), gravity, the walls (in order), freezing and, when `finish`,
+        //    the second half of the step's velocity update: one loop, so that a chunk's
+        //    forces and velocities stay in the caches from one part to the next (every part
+        //    works on each particle alone, so the bits are those of separate loops)
         let walls = &self.config.domain.walls;
         let nw = walls.len();
         let g = self.config.gravity;
-        let wall_history = SharedMut::new(&mut p.wall_history);
         crate::shared::resize_roomy(&mut self.wall_force, n * nw, ZERO);
-        let wall_force = SharedMut::new(&mut self.wall_force);
-        let view = WallView {
-            radius,
-            mass: &p.mass,
-            frozen: &p.frozen,
-            x: &p.x,
-            v: &p.v,
-            omega: &p.omega,
-            id: &p.id,
-        };
+        let wall_history = SharedMut::new(&mut p.wall_history[..n * nw]);
+        let wall_force = SharedMut::new(&mut self.wall_force[..n * nw]);
+        let (radius, mass, frozen, x, id) = (&p.radius, &p.mass, &p.frozen, &p.x, &p.id);
+        let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
         let (fs, ts) = (
             SharedMut::new(&mut p.force[..n]),
             SharedMut::new(&mut p.torque[..n]),
         );
+        let (vs, ws) = (
+            SharedMut::new(&mut p.v[..n]),
+            SharedMut::new(&mut p.omega[..n]),
+        );
         let nchunks = n.div_ceil(CHUNK);
-        let none = (0.0, (u64::MAX, u64::MAX), None);
         // the walls only on the particles that may touch one (the near list of the last
         // build, as long as the walls are those it was made for), else on all
         let near = self.near_walls_for == *walls && !self.walls_on_all;
-        crate::awake::map_into(nchunks, &mut self.chunk_walls, none, |c| {
+        let near_list = &self.near_walls;
+        let kick = &self.kick;
+        crate::awake::map_into(nchunks, &mut self.chunk_ends, ChunkEnd::default(), |c| {
             let r = chunk(c, n);
-            // SAFETY: chunk c owns its particles and their wall histories only.
-            let (fc, tc) = unsafe { (fs.range(r.start, r.end), ts.range(r.start, r.end)) };
-            let (a, b) = (r.start * nw, r.end * nw);
-            let (wh, wf) = unsafe { (wall_history.range(a, b), wall_force.range(a, b)) };
-            body_forces_chunk(
-                c * CHUNK,
-                &view,
-                walls,
-                g,
-                wh,
-                wf,
-                fc,
-                tc,
-                update,
-                dt,
-                !near,
-            )
-        });
-        let mut blocks = nchunks;
-        if near {
-            let list = &self.near_walls;
-            let chunk_walls = &mut self.chunk_walls;
-            let nb = list.len().div_ceil(NEAR_BLOCK);
-            crate::shared::resize_roomy(chunk_walls, nchunks + nb, none);
-            crate::awake::for_each_mut(&mut chunk_walls[nchunks..nchunks + nb], |b, out| {
-                let block = &list[b * NEAR_BLOCK..((b + 1) * NEAR_BLOCK).min(list.len())];
-                *out = near_walls_block(
-                    block,
-                    &view,
-                    walls,
-                    &wall_history,
-                    &wall_force,
-                    &fs,
-                    &ts,
-                    update,
-                    dt,
+            let mut end = ChunkEnd::default();
+            let clock = Instant::now();
+            // SAFETY: chunk c owns its particles, their wall histories and wall forces.
+            let (fc, tc, v, w, wh, wf) = unsafe {
+                (
+                    fs.range(r.start, r.end),
+                    ts.range(r.start, r.end),
+                    vs.range(r.start, r.end),
+                    ws.range(r.start, r.end),
+                    wall_history.range(r.start * nw, r.end * nw),
+                    wall_force.range(r.start * nw, r.end * nw),
+                )
+            };
+            gather_chunk(r.start, full_start, pair_start, lower, radius, fc, tc);
+            let gathered = Instant::now();
+            end.seconds[0] = (gathered - clock).as_secs_f64();
+            {
+                let view = WallView {
+                    radius: &radius[r.clone()],
+                    mass: &mass[r.clone()],
+                    frozen: &frozen[r.clone()],
+                    x: &x[r.clone()],
+                    v,
+                    omega: w,
+                    id: &id[r.clone()],
+                };
+                end.walls = body_forces_chunk(&view, walls, g, wh, wf, fc, tc, update, dt, !near);
+                if near {
+                    // the chunk's part of the near list (in slot order)
+                    let (a, b) = (
+                        near_list.partition_point(|&k| (k as usize) < r.start),
+                        near_list.partition_point(|&k| (k as usize) < r.end),
+                    );
+                    let w = near_walls_chunk(
+                        &near_list[a..b],
+                        r.start,
+                        &view,
+                        walls,
+                        wh,
+                        wf,
+                        fc,
+                        tc,
+                        update,
+                        dt,
+                    );
+                    let mut s = StepStats::none();
+                    worse_overlap(&mut s, end.walls.0, end.walls.1);
+                    worse_overlap(&mut s, w.0, w.1);
+                    end.walls = (
+                        s.max_overlap_fraction,
+                        s.max_overlap_ids,
+                        min_id(end.walls.2, w.2),
+                    );
+                }
+            }
+            let walled = Instant::now();
+            end.seconds[1] = (walled - gathered).as_secs_f64();
+            if finish {
+                end.bad_velocity = final_integrate_chunk(
+                    &kick[r.clone()],
+                    &frozen[r.clone()],
+                    fc,
+                    tc,
+                    &x[r.clone()],
+                    &id[r],
+                    v,
+                    w,
                 );
-            });
-            blocks += nb;
-        }
+                end.seconds[2] = walled.elapsed().as_secs_f64();
+            }
+            end
+        });
+        let none = (0.0, (u64::MAX, u64::MAX), None);
         let (frac, ids, nonfinite) =
-            self.chunk_walls[..blocks]
+            self.chunk_ends[..nchunks]
                 .iter()
-                .copied()
+                .map(|e| e.walls)
                 .fold(none, |a, b| {
                     let mut s = StepStats {
                         max_overlap_fraction: a.0,
@@ -1128,9 +1110,39 @@ impl Simulation {
                 });
         worse_overlap(&mut stats, frac, ids);
         stats.nonfinite = nonfinite;
+        if finish {
+            let bad = self.chunk_ends[..nchunks]
+                .iter()
+                .map(|e| e.bad_velocity)
+                .fold(None, min_id);
+            stats.nonfinite = min_id(stats.nonfinite, bad);
+        }
         self.stats = stats;
         self.wall_force_fresh = true;
-        self.timers.lap(Phase::Walls, t2)
+        // the loop's time, shared out to its parts as their summed times over the chunks
+        let now = Instant::now();
+        let total = (now - t1).as_secs_f64();
+        let parts = self.chunk_ends[..nchunks].iter().fold([0.0; 3], |a, e| {
+            [
+                a[0] + e.seconds[0],
+                a[1] + e.seconds[1],
+                a[2] + e.seconds[2],
+            ]
+        });
+        let busy = parts[0] + parts[1] + parts[2];
+        let share = |k: usize| {
+            if busy > 0.0 {
+                total * parts[k] / busy
+            } else if k == 0 {
+                total
+            } else {
+                0.0
+            }
+        };
+        self.timers.pair += share(0);
+        self.timers.walls += share(1);
+        self.timers.integrate += share(2);
+        now
     }
 
     /// Ids of the locals in increasing order, as slots.
@@ -1498,6 +1510,27 @@ unsafe fn gather_chunk_avx2(
     }
 }
 
+/// What one chunk's end of the force computation found: the walls' worst overlap and the
+/// lowest id with a non-finite force, the lowest id with a non-finite state after the
+/// second half-kick, and the seconds of its parts (gather, body forces and walls, kick).
+#[derive(Clone, Copy, Debug)]
+struct ChunkEnd {
+    walls: (f64, (u64, u64), Option<u64>),
+    bad_velocity: Option<u64>,
+    seconds: [f64; 3],
+}
+
+impl Default for ChunkEnd {
+    fn default() -> Self {
+        ChunkEnd {
+            walls: (0.0, (u64::MAX, u64::MAX), None),
+            bad_velocity: None,
+            seconds: [0.0; 3],
+        }
+    }
+}
+
+/// The particles of one chunk, as the walls read them (indexed from the chunk's first).
 struct WallView<'a> {
     radius: &'a [f64],
     mass: &'a [f64],
@@ -1513,7 +1546,6 @@ struct WallView<'a> {
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn body_forces_chunk(
-    first: usize,
     p: &WallView,
     walls: &[crate::wall::Wall],
     g: Vec3,
@@ -1530,18 +1562,8 @@ fn body_forces_chunk(
     let mut bad = None;
     // the chunk's slices, so that the loop indexes them without bounds checks
     let n = fc.len();
-    let r = first..first + n;
-    let (frozen, mass, radius) = (
-        &p.frozen[r.clone()],
-        &p.mass[r.clone()],
-        &p.radius[r.clone()],
-    );
-    let (x, v, omega, id) = (
-        &p.x[r.clone()],
-        &p.v[r.clone()],
-        &p.omega[r.clone()],
-        &p.id[r],
-    );
+    let (frozen, mass, radius) = (&p.frozen[..n], &p.mass[..n], &p.radius[..n]);
+    let (x, v, omega, id) = (&p.x[..n], &p.v[..n], &p.omega[..n], &p.id[..n]);
     let (tc, wh, wf) = (&mut tc[..n], &mut wh[..n * nw], &mut wf[..n * nw]);
     for k in 0..n {
         if frozen[k] {
@@ -1603,20 +1625,20 @@ fn finite(f: &Vec3, tq: &Vec3) -> bool {
     (f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite()
 }
 
-/// Slots per parallel block of the walls' near list.
-const NEAR_BLOCK: usize = 256;
-
-/// The walls on the mobile locals of `near` (slots), after gravity: returns the largest
-/// wall overlap and the smallest id with a non-finite force among them.
+/// The walls on the mobile locals of `near` (slots of the chunk that starts at slot
+/// `first`, whose particles `p`, wall histories `wh`, wall forces `wf`, forces `fc` and
+/// torques `tc` are given from that slot on), after gravity: returns the largest wall
+/// overlap and the smallest id with a non-finite force among them.
 #[allow(clippy::too_many_arguments)]
-fn near_walls_block(
+fn near_walls_chunk(
     near: &[u32],
+    first: usize,
     p: &WallView,
     walls: &[crate::wall::Wall],
-    wall_history: &SharedMut<Vec3>,
-    wall_force: &SharedMut<Vec3>,
-    force: &SharedMut<Vec3>,
-    torque: &SharedMut<Vec3>,
+    wh: &mut [Vec3],
+    wf: &mut [Vec3],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
     update: bool,
     dt: f64,
 ) -> (f64, (u64, u64), Option<u64>) {
@@ -1624,20 +1646,12 @@ fn near_walls_block(
     let mut worst = StepStats::none();
     let mut bad = None;
     for &k in near {
-        let k = k as usize;
+        let k = k as usize - first;
         if p.frozen[k] {
             continue;
         }
-        // SAFETY: the slots of the near list are distinct, every block has its own, and
-        // the ranges are those of particle k.
-        let (h, fw, f, tq) = unsafe {
-            (
-                wall_history.range(k * nw, (k + 1) * nw),
-                wall_force.range(k * nw, (k + 1) * nw),
-                force.get_mut(k),
-                torque.get_mut(k),
-            )
-        };
+        let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
+        let (f, tq) = (&mut fc[k], &mut tc[k]);
         let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], p.mass[k], p.id[k]);
         walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
         if !finite(f, tq) {
