@@ -341,10 +341,19 @@ impl NeighborList {
             }
             cell *= 1.26;
         };
+        // cells are numbered with the axis of the fewest cells fastest and that of the most
+        // slowest (ties in x, y, z order): consecutive cells, and the slots sorted by cell,
+        // then have their neighbours across the slowest axis one layer of the two others
+        // away, the least there is (the scan below only needs each run of three cells
+        // along the fastest axis to be contiguous)
+        let mut axes = [0usize, 1, 2];
+        axes.sort_by_key(|&a| dims[a]);
+        let dims_in_order = axes.map(|a| dims[a]);
         self.cell_size = cell;
         self.grid_origin = lo;
-        self.grid_dims = dims;
+        self.grid_dims = dims_in_order;
         let ncell = dims[0] * dims[1] * dims[2];
+        let (along, dims) = (dims, dims_in_order);
         resize_roomy(&mut self.cell_of, n, 0);
         // (a product with the reciprocal, not a division per coordinate: it rounds
         // differently at a cell boundary by far less than the edge's margin, and the
@@ -358,9 +367,10 @@ impl NeighborList {
                 for (s, out) in r.zip(out) {
                     let mut idx = [0usize; 3];
                     for a in 0..3 {
-                        idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) * inv, dims[a]);
+                        idx[a] = cell_index((p.x[s][a] + p.shift[s][a] - lo[a]) * inv, along[a]);
                     }
-                    *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
+                    let [i0, i1, i2] = axes.map(|a| idx[a]);
+                    *out = ((i2 * dims[1] + i1) * dims[0] + i0) as u32;
                 }
             });
         }
@@ -427,6 +437,12 @@ impl NeighborList {
 
     /// Spatial order of the locals (by cell of a grid of edge `cutoff`), for
     /// [`Particles::permute`]. Results do not depend on the order; speed does.
+    ///
+    /// The cells are in the grid's order (the binning's: the axis of the fewest
+    /// cells varies fastest and that of the most slowest), so that the neighbours of a particle across the slowest axis,
+    /// the farthest in memory, are one layer of the two shortest axes away: a heap long
+    /// in x, thin in y and not high has its partners in the next layer of cells within
+    /// the caches, where a layer of its long axis would not be.
     pub fn spatial_order(&mut self, p: &Particles, cutoff: f64, order: &mut Vec<u32>) {
         assert_eq!(p.n_slots(), p.n_local, "sort before ghosts are built");
         self.bin(p, cutoff);

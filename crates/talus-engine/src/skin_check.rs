@@ -91,6 +91,10 @@ const CELLS_PER_TASK: usize = 128;
 #[derive(Debug, Default)]
 pub struct SkinCheck {
     dims: [usize; 3],
+    /// The step of the cell number along each axis: the axis of the fewest cells varies
+    /// fastest and that of the most slowest (ties in x, y, z order), the order of the
+    /// neighbour grid's cells, by which the particles are sorted.
+    stride: [usize; 3],
     periodic: [bool; 3],
     /// The skin, which is also the largest displacement allowed anywhere (cells two apart
     /// are `2 R_max + 2 skin` apart).
@@ -159,6 +163,12 @@ impl SkinCheck {
             pitch_min *= 1.26;
         };
         self.dims = dims;
+        let mut axes = [0usize, 1, 2];
+        axes.sort_by_key(|&a| dims[a]);
+        self.stride[axes[0]] = 1;
+        self.stride[axes[1]] = dims[axes[0]];
+        self.stride[axes[2]] = dims[axes[0]] * dims[axes[1]];
+        let stride = self.stride;
         // each axis's pitch tiles the box exactly (at least `want`, so that cells two apart
         // are `want` apart; on a periodic axis also across the boundary)
         let pitch = [0, 1, 2].map(|a| len[a] / dims[a] as f64);
@@ -181,7 +191,7 @@ impl SkinCheck {
                         // displacements into its box)
                         idx[a] = cell_index((x[a] - lo[a]) * inv[a], dims[a]);
                     }
-                    *out = ((idx[2] * dims[1] + idx[1]) * dims[0] + idx[0]) as u32;
+                    *out = (idx[0] * stride[0] + idx[1] * stride[1] + idx[2] * stride[2]) as u32;
                 }
             });
         }
@@ -232,7 +242,7 @@ impl SkinCheck {
         // processes and their neighbours, whose boxes the check merges
         self.band.clear();
         if let Some((axis, cuts)) = cuts {
-            let stride = [1, dims[0], dims[0] * dims[1]][axis];
+            let stride = stride[axis];
             self.band.extend(self.used.iter().copied().filter(|&c| {
                 let i = (c as usize / stride) % dims[axis];
                 // (edge cells also take what lies beyond the box)
@@ -426,8 +436,8 @@ impl SkinCheck {
     /// below `s` are settled without their boxes.
     /// The lattice cells around cell `c` (itself included; `None` beyond a bounded axis).
     fn neighbours(&self, c: usize) -> [Option<usize>; 27] {
-        let d = self.dims;
-        let idx = [c % d[0], (c / d[0]) % d[1], c / (d[0] * d[1])];
+        let (d, st) = (self.dims, self.stride);
+        let idx = [0, 1, 2].map(|a| (c / st[a]) % d[a]);
         let near = |a: usize| -> [Option<usize>; 3] {
             let (i, n) = (idx[a], d[a]);
             if n == 1 {
@@ -455,7 +465,7 @@ impl SkinCheck {
             for (j, y) in ny.iter().enumerate() {
                 for (i, x) in nx.iter().enumerate() {
                     if let (Some(x), Some(y), Some(z)) = (x, y, z) {
-                        out[(k * 3 + j) * 3 + i] = Some((z * d[1] + y) * d[0] + x);
+                        out[(k * 3 + j) * 3 + i] = Some(z * st[2] + y * st[1] + x * st[0]);
                     }
                 }
             }
