@@ -795,14 +795,25 @@ fn full_rows_chunk(
                 }
             }
         }
-        for &k in &buf.hits[..hits] {
-            let j = grid.cell_slots[k as usize] as usize;
-            let idj = p.id[j];
-            if idj != idi && !(fi && p.frozen[j]) && (!remote_owner || (j < p.n_local && idj > idi))
-            {
-                buf.entries.push((idj, j as u32));
+        // every hit is written at the end and kept or not by the length (no branch on
+        // the particle's own slot, frozen pairs or a remote owner's lower partners)
+        buf.entries.reserve(hits);
+        let mut len = buf.entries.len();
+        {
+            let room = buf.entries.spare_capacity_mut();
+            let base = len;
+            for &k in &buf.hits[..hits] {
+                let j = grid.cell_slots[k as usize] as usize;
+                let idj = p.id[j];
+                let keep = (idj != idi)
+                    & !(fi & p.frozen[j])
+                    & (!remote_owner | ((j < p.n_local) & (idj > idi)));
+                room[len - base].write((idj, j as u32));
+                len += keep as usize;
             }
         }
+        // SAFETY: the entries below `len` were written just above (or before).
+        unsafe { buf.entries.set_len(len) };
         sort_row(&mut buf.entries[start..], &mut buf.sort_scratch);
         let row = &buf.entries[start..];
         buf.counts.push(row.len() as u32);
