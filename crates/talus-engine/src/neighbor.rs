@@ -73,17 +73,22 @@ pub struct PairForce {
 
 const _: () = assert!(std::mem::size_of::<PairStatic>() == 32);
 
+/// One chunk's part of a build: its window of the shared row buffer (offset and room),
+/// its rows' lengths and owned pairs, and scratch.
 #[derive(Default, Debug)]
 struct ChunkRows {
-    entries: Vec<(u64, u32)>,
+    window: (usize, usize),
+    /// The rows did not fit in the window (the chunk is done again in a larger one).
+    overflow: bool,
     counts: Vec<u32>,
     hits: Vec<u32>,
     sort_scratch: Vec<(u64, u32)>,
     higher: Vec<u32>,
     totals: (u32, u32),
-    /// The most entries this chunk has held.
-    most: usize,
 }
+
+/// Full-row entries guessed for a particle without a row at the last build.
+const ROW_GUESS: usize = 8;
 
 /// Sorts a row by partner id. Rows are short (about seven entries), where a comparison
 /// sort mispredicts a branch at every other step; a rank sort (each entry's place is the
@@ -132,14 +137,16 @@ pub struct NeighborList {
     binned: Binned,
     chunk_rows: Vec<ChunkRows>,
     chunk_offsets: Vec<(u32, u32)>,
+    /// The chunks' full rows during a build, each chunk in its window.
+    row_entries: Vec<(u64, u32)>,
     /// Bounding box of each block of slots (binning).
     block_boxes: Vec<(Vec3, Vec3)>,
     /// Start of each local's full row (`n_local + 1` entries).
     pub full_start: Vec<u32>,
-    /// Partner slot of each full-row entry.
-    pub full_slot: Vec<u32>,
-    /// Partner id of each full-row entry.
-    pub full_id: Vec<u64>,
+    /// Partner id of each lower-id partner of each local, row after row (local `i`'s are
+    /// at `full_start[i] - pair_start[i]..full_start[i + 1] - pair_start[i + 1]`, the
+    /// places of its entries in `lower_force`; the rest of a full row is the pairs').
+    pub lower_id: Vec<u64>,
 
     /// Start of each local's owned pairs (`n_local + 1` entries).
     pub pair_start: Vec<u32>,
@@ -469,36 +476,80 @@ impl NeighborList {
         if self.chunk_rows.len() < nchunks {
             self.chunk_rows.resize_with(nchunks, ChunkRows::default);
         }
-        // 1. full rows, one buffer per chunk
+        // 1. full rows, each chunk in its window of one shared buffer: room for the rows
+        //    its particles had at the last build (the full rows of that build, which each
+        //    local's `prev_row` points at) and a quarter more, so that the buffer, sized
+        //    by the lists, does not grow once they have settled
+        {
+            let old_rows = self.full_start.len().saturating_sub(1);
+            let mut off = 0usize;
+            for (c, buf) in self.chunk_rows[..nchunks].iter_mut().enumerate() {
+                let mut need = 0usize;
+                for i in chunk(c, n) {
+                    let prev = if i < p.n_local { p.prev_row[i] } else { NONE };
+                    need += if prev != NONE && (prev as usize) < old_rows {
+                        let k = prev as usize;
+                        (self.full_start[k + 1] - self.full_start[k]) as usize
+                    } else if i >= p.n_local && p.source[i] != NONE {
+                        0
+                    } else {
+                        ROW_GUESS
+                    };
+                }
+                let room = need + need / 4 + 64;
+                buf.window = (off, room);
+                off += room;
+            }
+            resize_roomy(&mut self.row_entries, off, (0, 0));
+        }
         let grid = Grid {
             dims: self.grid_dims,
             cell_start: &self.cell_start,
             cell_slots: &self.cell_slots,
             cell_of: &self.cell_of,
             binned: &self.binned,
-            // 1.5x the last build's mean entries per chunk (see full_rows_chunk)
-            entries_floor: self.full_slot.len() * 3 / 2 / nchunks.max(1),
         };
         let level = crate::simd::level();
         let skin = self.skin;
-        // (chunks shared out in shrinking runs by `for_each_index`: they differ in cost, the
-        // ghosts' last ones costing almost nothing, and rayon's halves left one of two
-        // threads a third of the work; the build's other loops over chunks likewise)
-        crate::awake::for_each_mut(&mut self.chunk_rows[..nchunks], |c, buf| {
+        let rows_of = |c: usize, buf: &mut ChunkRows, win: &mut [(u64, u32)]| {
             let range = chunk(c, n);
             #[cfg(target_arch = "x86_64")]
             match level {
                 // SAFETY: the CPU has the features (checked at run time).
                 crate::simd::Level::Avx512 => {
-                    return unsafe { full_rows_chunk_avx512(p, &grid, skin, range, buf) }
+                    return unsafe { full_rows_chunk_avx512(p, &grid, skin, range, buf, win) }
                 }
                 crate::simd::Level::Avx2 => {
-                    return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf) }
+                    return unsafe { full_rows_chunk_avx2(p, &grid, skin, range, buf, win) }
                 }
                 crate::simd::Level::Scalar => {}
             }
-            full_rows_chunk(p, &grid, skin, range, buf, Scan::Scalar)
-        });
+            full_rows_chunk(p, &grid, skin, range, buf, win, Scan::Scalar)
+        };
+        {
+            let entries = SharedMut::new(&mut self.row_entries);
+            // (chunks shared out in shrinking runs by `for_each_index`: they differ in
+            // cost, the ghosts' last ones costing almost nothing, and rayon's halves left
+            // one of two threads a third of the work; the build's other loops over chunks
+            // likewise)
+            crate::awake::for_each_mut(&mut self.chunk_rows[..nchunks], |c, buf| {
+                let (off, room) = buf.window;
+                // SAFETY: the chunks' windows are disjoint.
+                rows_of(c, buf, unsafe { entries.range(off, off + room) })
+            });
+        }
+        // a chunk whose rows did not fit is done again in a window twice as large, at
+        // the end of the buffer (rare: the lists grew by a quarter in a chunk)
+        for c in 0..nchunks {
+            while self.chunk_rows[c].overflow {
+                let buf = &mut self.chunk_rows[c];
+                let room = 2 * buf.window.1 + 1024;
+                let off = self.row_entries.len();
+                buf.window = (off, room);
+                resize_roomy(&mut self.row_entries, off + room, (0, 0));
+                rows_of(c, buf, &mut self.row_entries[off..off + room]);
+            }
+        }
         lap(1, &mut times);
         // 2. concatenate into the full-row CSR: the chunks' offsets (each chunk counted its
         //    rows' entries and owned pairs, the tail of each row, while they were in cache)
@@ -538,8 +589,7 @@ impl NeighborList {
             });
         }
         let (total, total_pairs) = (total as usize, total_pairs as usize);
-        resize_roomy(&mut self.full_slot, total, 0);
-        resize_roomy(&mut self.full_id, total, 0);
+        resize_roomy(&mut self.lower_id, total - total_pairs, 0);
         resize_roomy(&mut self.owner, total_pairs, 0);
         resize_roomy(&mut self.partner, total_pairs, 0);
         resize_roomy(&mut self.partner_id, total_pairs, 0);
@@ -564,8 +614,7 @@ impl NeighborList {
         // 3. rows into place, pairs with their carried histories
         {
             let out = RowsOut {
-                full_slot: SharedMut::new(&mut self.full_slot),
-                full_id: SharedMut::new(&mut self.full_id),
+                lower_id: SharedMut::new(&mut self.lower_id),
                 owner: SharedMut::new(&mut self.owner),
                 partner: SharedMut::new(&mut self.partner),
                 partner_id: SharedMut::new(&mut self.partner_id),
@@ -582,13 +631,14 @@ impl NeighborList {
                 extra: &self.extra_history,
             };
             let (full_start, pair_start) = (&self.full_start, &self.pair_start);
-            let chunk_rows = &self.chunk_rows;
+            let (chunk_rows, entries) = (&self.chunk_rows, &self.row_entries);
             crate::awake::for_each_index(nchunks, |c| {
                 let buf = &chunk_rows[c];
                 let range = chunk(c, n);
+                let rows = &entries[buf.window.0..buf.window.0 + buf.totals.0 as usize];
                 // SAFETY: chunks cover disjoint particle ranges, hence disjoint row ranges.
                 unsafe {
-                    place_rows_chunk(p, range, buf, full_start, pair_start, &old, &out, n_types)
+                    place_rows_chunk(p, range, rows, full_start, pair_start, &old, &out, n_types)
                 }
             });
         }
@@ -598,7 +648,7 @@ impl NeighborList {
             let partner_pos = SharedMut::new(&mut self.partner_pos);
             let lists = Lists {
                 full_start: &self.full_start,
-                full_id: &self.full_id,
+                lower_id: &self.lower_id,
                 pair_start: &self.pair_start,
                 partner: &self.partner,
                 sink_base: total_lower,
@@ -632,8 +682,6 @@ struct Grid<'a> {
     cell_slots: &'a [u32],
     cell_of: &'a [u32],
     binned: &'a Binned,
-    /// Entries every chunk reserves room for, at least.
-    entries_floor: usize,
 }
 
 /// Entries past the last slot in the [`Binned`] arrays.
@@ -659,8 +707,9 @@ unsafe fn full_rows_chunk_avx2(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
+    win: &mut [(u64, u32)],
 ) {
-    full_rows_chunk(p, grid, skin, range, buf, Scan::Avx2)
+    full_rows_chunk(p, grid, skin, range, buf, win, Scan::Avx2)
 }
 
 /// [`full_rows_chunk`] with the AVX-512 candidate test ([`scan_avx512`]; same results).
@@ -672,8 +721,9 @@ unsafe fn full_rows_chunk_avx512(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
+    win: &mut [(u64, u32)],
 ) {
-    full_rows_chunk(p, grid, skin, range, buf, Scan::Avx512)
+    full_rows_chunk(p, grid, skin, range, buf, win, Scan::Avx512)
 }
 
 /// Which candidate test [`full_rows_chunk`] runs.
@@ -685,8 +735,7 @@ enum Scan {
 }
 
 struct RowsOut<'a> {
-    full_slot: SharedMut<'a, u32>,
-    full_id: SharedMut<'a, u64>,
+    lower_id: SharedMut<'a, u64>,
     owner: SharedMut<'a, u32>,
     partner: SharedMut<'a, u32>,
     partner_id: SharedMut<'a, u64>,
@@ -706,15 +755,16 @@ struct OldRows<'a> {
 
 struct Lists<'a> {
     full_start: &'a [u32],
-    full_id: &'a [u64],
+    lower_id: &'a [u64],
     pair_start: &'a [u32],
     partner: &'a [u32],
     sink_base: usize,
 }
 
-/// The full rows of the locals in `range`: every slot within `R_i + R_j + skin`, by id.
-/// The candidates of each of the nine rows of three cells around the particle are
-/// contiguous in the binned arrays and tested without branches.
+/// The full rows of the locals in `range`, one after the other in `win`: every slot
+/// within `R_i + R_j + skin`, by id. The candidates of each of the nine rows of three
+/// cells around the particle are contiguous in the binned arrays and tested without
+/// branches. Sets `buf.overflow` (and stops) when the rows do not fit in `win`.
 #[inline(always)]
 fn full_rows_chunk(
     p: &Particles,
@@ -722,23 +772,17 @@ fn full_rows_chunk(
     skin: f64,
     range: std::ops::Range<usize>,
     buf: &mut ChunkRows,
+    win: &mut [(u64, u32)],
     scan: Scan,
 ) {
     let dims = grid.dims;
     let b = grid.binned;
-    buf.entries.clear();
     buf.counts.clear();
     buf.higher.clear();
-    // headroom over the largest row set this chunk has held, so that the rows of later
-    // builds (a few more or less) do not allocate, and at least the grid's floor (from
-    // the mean of all chunks), so that a chunk whose particles change as the heap flows
-    // does not grow its buffer in steps either
-    let want = (buf.most + buf.most / 4).max(grid.entries_floor);
-    if buf.entries.capacity() < want {
-        buf.entries.reserve(want);
-    }
+    buf.overflow = false;
+    let mut len = 0usize;
     for i in range {
-        let start = buf.entries.len();
+        let start = len;
         // images of locals own nothing (their source does); a ghost from another process
         // owns its pairs with higher-id locals (computed here too, with the same bits)
         let remote_owner = i >= p.n_local;
@@ -797,32 +841,27 @@ fn full_rows_chunk(
         }
         // every hit is written at the end and kept or not by the length (no branch on
         // the particle's own slot, frozen pairs or a remote owner's lower partners)
-        buf.entries.reserve(hits);
-        let mut len = buf.entries.len();
-        {
-            let room = buf.entries.spare_capacity_mut();
-            let base = len;
-            for &k in &buf.hits[..hits] {
-                let j = grid.cell_slots[k as usize] as usize;
-                let idj = p.id[j];
-                let keep = (idj != idi)
-                    & !(fi & p.frozen[j])
-                    & (!remote_owner | ((j < p.n_local) & (idj > idi)));
-                room[len - base].write((idj, j as u32));
-                len += keep as usize;
-            }
+        if len + hits > win.len() {
+            buf.overflow = true;
+            return;
         }
-        // SAFETY: the entries below `len` were written just above (or before).
-        unsafe { buf.entries.set_len(len) };
-        sort_row(&mut buf.entries[start..], &mut buf.sort_scratch);
-        let row = &buf.entries[start..];
+        for &k in &buf.hits[..hits] {
+            let j = grid.cell_slots[k as usize] as usize;
+            let idj = p.id[j];
+            let keep = (idj != idi)
+                & !(fi & p.frozen[j])
+                & (!remote_owner | ((j < p.n_local) & (idj > idi)));
+            win[len] = (idj, j as u32);
+            len += keep as usize;
+        }
+        sort_row(&mut win[start..len], &mut buf.sort_scratch);
+        let row = &win[start..len];
         buf.counts.push(row.len() as u32);
         // the owned pairs: the tail of partners with higher ids
         buf.higher
             .push((row.len() - row.partition_point(|e| e.0 < idi)) as u32);
     }
-    buf.totals = (buf.entries.len() as u32, buf.higher.iter().sum());
-    buf.most = buf.most.max(buf.entries.len());
+    buf.totals = (len as u32, buf.higher.iter().sum());
 }
 
 /// The squared cut-off's relative margin of the candidate test.
@@ -956,7 +995,7 @@ unsafe fn scan_avx512(
 unsafe fn place_rows_chunk(
     p: &Particles,
     range: std::ops::Range<usize>,
-    buf: &ChunkRows,
+    entries: &[(u64, u32)],
     full_start: &[u32],
     pair_start: &[u32],
     old: &OldRows,
@@ -971,7 +1010,7 @@ unsafe fn place_rows_chunk(
         pair_start[range.start] as usize,
         pair_start[range.end] as usize,
     );
-    let (fslot, fid) = (out.full_slot.range(fs, fe), out.full_id.range(fs, fe));
+    let lid = out.lower_id.range(fs - ps, fe - pe);
     let (own, par, pid, hist) = (
         out.owner.range(ps, pe),
         out.partner.range(ps, pe),
@@ -983,14 +1022,14 @@ unsafe fn place_rows_chunk(
         out.cut_sq.range(ps, pe),
         out.ghost.range(ps, pe),
     );
-    for (k, &(id, slot)) in buf.entries.iter().enumerate() {
-        fid[k] = id;
-        fslot[k] = slot;
-    }
     for i in range {
-        let re = full_start[i + 1] as usize - fs;
+        let (rs, re) = (full_start[i] as usize - fs, full_start[i + 1] as usize - fs);
         let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
         let tail = re - (qe - qs);
+        // the lower-id partners' ids (the head of the row; its tail is the pairs')
+        for (d, e) in lid[rs - qs..tail - qs].iter_mut().zip(&entries[rs..tail]) {
+            *d = e.0;
+        }
         // where this owner's histories are: its row of the previous build (a local that
         // stayed), and for others every old row under its id (a ghost and its images) and
         // rows handed over (migrants, restores), merged
@@ -1023,22 +1062,23 @@ unsafe fn place_rows_chunk(
         let mut xs = 0usize;
         for (q, k) in (qs..qe).zip(tail..re) {
             own[q] = i as u32;
-            par[q] = fslot[k];
-            pid[q] = fid[k];
-            while os < oe && old.id[os] < fid[k] {
+            let (idk, slot) = entries[k];
+            par[q] = slot;
+            pid[q] = idk;
+            while os < oe && old.id[os] < idk {
                 os += 1;
             }
-            while xs < extra.len() && extra[xs].0 < fid[k] {
+            while xs < extra.len() && extra[xs].0 < idk {
                 xs += 1;
             }
-            hist[q] = if os < oe && old.id[os] == fid[k] {
+            hist[q] = if os < oe && old.id[os] == idk {
                 old.history[os]
-            } else if xs < extra.len() && extra[xs].0 == fid[k] {
+            } else if xs < extra.len() && extra[xs].0 == idk {
                 extra[xs].1
             } else {
                 ZERO
             };
-            let j = fslot[k] as usize;
+            let j = slot as usize;
             let (radi, radj) = (p.radius[i], p.radius[j]);
             let is_ghost = i >= p.n_local || j >= p.n_local;
             statics[q] = PairStatic {
@@ -1131,12 +1171,14 @@ fn partner_pos_chunk(
                 continue;
             }
             let j = j as usize;
-            let (rs, re) = (l.full_start[j] as usize, l.full_start[j + 1] as usize);
-            let lower = (re - rs) - (l.pair_start[j + 1] - l.pair_start[j]) as usize;
-            let row = &l.full_id[rs..rs + lower];
+            let (ls, le) = (
+                (l.full_start[j] - l.pair_start[j]) as usize,
+                (l.full_start[j + 1] - l.pair_start[j + 1]) as usize,
+            );
+            let row = &l.lower_id[ls..le];
             let pos = count_below(row, idi, how);
             assert!(row.get(pos) == Some(&idi), "neighbour rows are symmetric");
-            out[q - ps] = (rs + pos) as u32 - l.pair_start[j];
+            out[q - ps] = (ls + pos) as u32;
         }
     }
 }

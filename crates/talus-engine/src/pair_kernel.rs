@@ -136,8 +136,8 @@ pub(crate) struct TouchingStore {
 }
 
 impl TouchingStore {
-    /// A window of `n` entries (the store grows to hold them).
-    pub(crate) fn window(&mut self, n: usize) -> Touching<'_> {
+    /// Room for windows of `n` entries (with a quarter more when it must grow).
+    pub(crate) fn make_room(&mut self, n: usize) {
         if self.q.len() < n {
             let n = n + n / 4 + 64;
             self.q.resize(n, 0);
@@ -148,6 +148,11 @@ impl TouchingStore {
             self.dz.resize(n, 0.0);
             self.rsq.resize(n, 0.0);
         }
+    }
+
+    /// A window of `n` entries (the store grows to hold them).
+    pub(crate) fn window(&mut self, n: usize) -> Touching<'_> {
+        self.make_room(n);
         Touching {
             q: &mut self.q[..n],
             k: &mut self.k[..n],

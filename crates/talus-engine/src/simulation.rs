@@ -823,6 +823,9 @@ impl Simulation {
         crate::awake::for_each_mut(&mut self.near_parts[..blocks], |b, out| {
             out.clear();
             let r = b * crate::neighbor::BLOCK..((b + 1) * crate::neighbor::BLOCK).min(n);
+            // (room for the whole block once: the near particles of a block change as the
+            // heap flows, and a part that grew in steps would allocate in the step loop)
+            out.reserve(r.len());
             for k in r {
                 let x = p.x_at_build[k];
                 let far = |w: &crate::wall::Wall| w.distance(x).abs() > p.radius[k] + reach;
@@ -949,6 +952,13 @@ impl Simulation {
                 id: &p.id,
             };
             let bounds = &self.chunk_bounds;
+            // every thread's store is made room for the largest chunk (so that it grows
+            // with the lists' largest chunk, not chunk after chunk as threads meet them)
+            let most = bounds
+                .windows(2)
+                .map(|b| rows.pair_start[b[1]] - rows.pair_start[b[0]])
+                .max()
+                .unwrap_or(0) as usize;
             crate::awake::for_each_mut(&mut self.chunk_stats[..nchunks], |c, st| {
                 let (first, last) = (bounds[c], bounds[c + 1]);
                 let (ps, pe) = (
@@ -964,6 +974,7 @@ impl Simulation {
                 // four spare entries), which stays in the caches from pass 1 to pass 2
                 *st = TOUCHING.with(|store| {
                     let mut store = store.borrow_mut();
+                    store.make_room(most + 4);
                     let mut touching = store.window(pe - ps + 4);
                     // SAFETY: as above.
                     unsafe {
