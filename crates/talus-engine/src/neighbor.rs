@@ -187,6 +187,9 @@ pub struct NeighborList {
     pub extra_history: HashMap<u64, Vec<(u64, Vec3)>>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Chunks whose rows did not fit in their window of the row buffer and were done
+    /// again in a larger one (a first build, or rows that grew by a quarter).
+    pub window_overflows: u64,
     /// Seconds spent in the parts of [`NeighborList::build`]: binning, row search,
     /// concatenation, placing rows and histories, partner positions.
     pub build_seconds: [f64; 5],
@@ -542,6 +545,7 @@ impl NeighborList {
         // the end of the buffer (rare: the lists grew by a quarter in a chunk)
         for c in 0..nchunks {
             while self.chunk_rows[c].overflow {
+                self.window_overflows += 1;
                 let buf = &mut self.chunk_rows[c];
                 let room = 2 * buf.window.1 + 1024;
                 let off = self.row_entries.len();

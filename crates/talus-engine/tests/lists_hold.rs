@@ -136,3 +136,88 @@ fn every_contact_is_listed_under_both_rules() {
     assert!(lammps_contacts > 100_000);
     assert!(relative_builds < lammps_builds);
 }
+
+/// Full rows by brute force: every pair within `R_i + R_j + skin` (minimum image), by id.
+fn full_rows(sim: &Simulation) -> std::collections::BTreeMap<u64, Vec<u64>> {
+    let p = &sim.particles;
+    let dom = &sim.config.domain;
+    let len = dom.length();
+    let skin = sim.config.skin;
+    let mut rows = std::collections::BTreeMap::new();
+    for a in 0..p.n_local {
+        let mut row = Vec::new();
+        for b in 0..p.n_local {
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                let mut d = p.x[a][k] - p.x[b][k];
+                if dom.periodic[k] {
+                    d -= len[k] * (d / len[k]).round();
+                }
+                d2 += d * d;
+            }
+            let cut = p.radius[a] + p.radius[b] + skin;
+            if a != b && d2 < cut * cut {
+                row.push(p.id[b]);
+            }
+        }
+        row.sort_unstable();
+        rows.insert(p.id[a], row);
+    }
+    rows
+}
+
+/// A packing three times denser than spheres allow (a lattice of pitch 0.06 cm for
+/// radius 0.05 cm, across periodic sides): 26 partners a sphere, far more than the first
+/// build's guess of its rows, so chunks overflow their windows of the row buffer and are
+/// done again. Every full row (the lower partners' ids, then the owned pairs) must be the
+/// brute-force one, in id order.
+#[test]
+fn rows_that_overflow_their_window_are_complete() {
+    let domain = Domain {
+        lo: [0.0, 0.0, 0.0],
+        hi: [0.6, 0.6, 0.6],
+        periodic: [true, true, false],
+        walls: vec![],
+        outflow: vec![],
+    };
+    let table = ContactTable::uniform(1, ContactParams::paper_cgs());
+    let cfg = SimConfig::new(domain, table, 1e-5, 0.01);
+    let mass = ParticleInit::lammps_mass(R, 2.5);
+    let mut parts = Vec::new();
+    // ids in a shuffled order, so that id order and space differ
+    for k in 0..1000u64 {
+        let (i, j, l) = (k % 10, (k / 10) % 10, k / 100);
+        parts.push(ParticleInit {
+            id: (k * 7919) % 1000 + 1,
+            kind: 0,
+            radius: R,
+            mass,
+            x: [
+                0.03 + 0.06 * i as f64,
+                0.03 + 0.06 * j as f64,
+                0.03 + 0.06 * l as f64,
+            ],
+            v: [0.0; 3],
+            omega: [0.0; 3],
+            frozen: false,
+        });
+    }
+    let mut sim = Simulation::new(cfg, &parts);
+    sim.setup();
+    assert!(
+        sim.neighbor.window_overflows > 0,
+        "no chunk overflowed its window"
+    );
+    let nl = &sim.neighbor;
+    let p = &sim.particles;
+    for (id, want) in full_rows(&sim) {
+        let s = p.slot_of(id).expect("local");
+        let lower = (nl.full_start[s] - nl.pair_start[s]) as usize
+            ..(nl.full_start[s + 1] - nl.pair_start[s + 1]) as usize;
+        let mut got: Vec<u64> = nl.lower_id[lower].to_vec();
+        got.extend(
+            (nl.pair_start[s] as usize..nl.pair_start[s + 1] as usize).map(|q| nl.partner_id[q]),
+        );
+        assert_eq!(got, want, "row of {id}");
+    }
+}
