@@ -138,6 +138,7 @@ fn every_contact_is_listed_under_both_rules() {
 }
 
 /// Full rows by brute force: every pair within `R_i + R_j + skin` (minimum image), by id.
+#[allow(clippy::needless_range_loop)] // one axis of several arrays
 fn full_rows(sim: &Simulation) -> std::collections::BTreeMap<u64, Vec<u64>> {
     let p = &sim.particles;
     let dom = &sim.config.domain;
