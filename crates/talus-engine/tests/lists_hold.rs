@@ -71,23 +71,29 @@ fn stream(check: NeighborCheck) -> Simulation {
     Simulation::new(cfg, &parts)
 }
 
-/// Pairs in contact by brute force (minimum image on the periodic axes), by id.
+/// The squared distance of locals `a` and `b` (minimum image on the periodic axes).
 #[allow(clippy::needless_range_loop)] // one axis of several arrays
+fn distance_sq(sim: &Simulation, a: usize, b: usize) -> f64 {
+    let (p, dom) = (&sim.particles, &sim.config.domain);
+    let len = dom.length();
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let mut d = p.x[a][k] - p.x[b][k];
+        if dom.periodic[k] {
+            d -= len[k] * (d / len[k]).round();
+        }
+        d2 += d * d;
+    }
+    d2
+}
+
+/// Pairs in contact by brute force (minimum image on the periodic axes), by id.
 fn touching(sim: &Simulation) -> Vec<(u64, u64)> {
     let p = &sim.particles;
-    let dom = &sim.config.domain;
-    let len = dom.length();
     let mut out = Vec::new();
     for a in 0..p.n_local {
         for b in a + 1..p.n_local {
-            let mut d2 = 0.0;
-            for k in 0..3 {
-                let mut d = p.x[a][k] - p.x[b][k];
-                if dom.periodic[k] {
-                    d -= len[k] * (d / len[k]).round();
-                }
-                d2 += d * d;
-            }
+            let d2 = distance_sq(sim, a, b);
             let cut = p.radius[a] + p.radius[b];
             if d2 < cut * cut {
                 let (i, j) = (p.id[a].min(p.id[b]), p.id[a].max(p.id[b]));
@@ -138,24 +144,14 @@ fn every_contact_is_listed_under_both_rules() {
 }
 
 /// Full rows by brute force: every pair within `R_i + R_j + skin` (minimum image), by id.
-#[allow(clippy::needless_range_loop)] // one axis of several arrays
 fn full_rows(sim: &Simulation) -> std::collections::BTreeMap<u64, Vec<u64>> {
     let p = &sim.particles;
-    let dom = &sim.config.domain;
-    let len = dom.length();
     let skin = sim.config.skin;
     let mut rows = std::collections::BTreeMap::new();
     for a in 0..p.n_local {
         let mut row = Vec::new();
         for b in 0..p.n_local {
-            let mut d2 = 0.0;
-            for k in 0..3 {
-                let mut d = p.x[a][k] - p.x[b][k];
-                if dom.periodic[k] {
-                    d -= len[k] * (d / len[k]).round();
-                }
-                d2 += d * d;
-            }
+            let d2 = distance_sq(sim, a, b);
             let cut = p.radius[a] + p.radius[b] + skin;
             if a != b && d2 < cut * cut {
                 row.push(p.id[b]);
