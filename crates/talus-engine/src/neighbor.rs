@@ -42,22 +42,16 @@ pub(crate) fn chunk(c: usize, n: usize) -> std::ops::Range<usize> {
 /// Elements per parallel block of the simple per-element loops.
 pub(crate) const BLOCK: usize = 4096;
 
-/// What the pair kernel needs of a pair that does not change between builds.
-/// `#[repr(C)]`: the AVX2 kernel gathers its fields as `f64` number 0, 1, 2 of a
-/// 32-byte record.
+/// What the pair kernel needs of a pair that does not change between builds and cannot
+/// read from its two particles' arrays (their radii it reads there). `#[repr(C)]`: the
+/// AVX2 kernel gathers `meff` as `f64` number 0 of a 16-byte record.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C)]
 pub struct PairStatic {
     /// Effective mass with LAMMPS' frozen-partner rule.
     pub meff: f64,
-    /// Owner radius.
-    pub radi: f64,
-    /// Partner radius.
-    pub radj: f64,
     /// Index of the pair's law in the contact table (`type_i * n_types + type_j`).
     pub law: u32,
-    /// `true` when either slot is a ghost (its image shift must be applied).
-    pub ghost: bool,
 }
 
 /// What one pair contributed in the last force evaluation. `#[repr(C)]`: the AVX2 kernels
@@ -71,7 +65,7 @@ pub struct PairForce {
     pub torque: Vec3,
 }
 
-const _: () = assert!(std::mem::size_of::<PairStatic>() == 32);
+const _: () = assert!(std::mem::size_of::<PairStatic>() == 16);
 
 /// One chunk's part of a build: its window of the shared row buffer (offset and room),
 /// its rows' lengths and owned pairs, and scratch.
@@ -1092,10 +1086,7 @@ unsafe fn place_rows_chunk(
                     p.frozen[i],
                     p.frozen[j],
                 ),
-                radi,
-                radj,
                 law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
-                ghost: is_ghost,
             };
             let radsum = radi + radj;
             cut_sq[q] = radsum * radsum;

@@ -48,6 +48,7 @@ pub(crate) struct Rows<'a> {
 /// The particle state the kernel reads.
 pub(crate) struct KernelView<'a> {
     pub x: &'a [Vec3],
+    pub radius: &'a [f64],
     pub v: &'a [Vec3],
     pub omega: &'a [Vec3],
     pub shift: &'a [Vec3],
@@ -190,9 +191,9 @@ pub(crate) unsafe fn pair_rows_chunk(
     dt: f64,
 ) -> StepStats {
     let mut st = StepStats::none();
-    // (the gathers index with 32-bit offsets: 3 per slot, 4 per pair static)
+    // (the gathers index with 32-bit offsets: 3 per slot, 2 per pair static)
     let level =
-        if p.x.len() < (i32::MAX / 3) as usize && rows.statics.len() < (i32::MAX / 4) as usize {
+        if p.x.len() < (i32::MAX / 3) as usize && rows.statics.len() < (i32::MAX / 2) as usize {
             crate::simd::level()
         } else {
             crate::simd::Level::Scalar
@@ -352,7 +353,7 @@ unsafe fn contact_scalar(c: &Chunk, t: &Touching<'_>, m: usize, out: &mut Sums) 
     // the owner has the lower id: this is the canonical separation
     let dx = [t.dx[m], t.dy[m], t.dz[m]];
     let rsq = t.rsq[m];
-    let (radi, radj) = (ps.radi, ps.radj);
+    let (radi, radj) = (p.radius[i], p.radius[j]);
     let radsum = radi + radj;
     let g = ContactGeometry::pair(
         dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,

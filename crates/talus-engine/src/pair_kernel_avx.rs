@@ -281,12 +281,13 @@ simd_fn! {
         let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
         let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
         let (i3, j3, h3) = (three(iv), three(jv), three(hv));
-        // PairStatic is #[repr(C)] { meff, radi, radj, law + ghost }: four f64 per pair
-        let q4 = _mm_slli_epi32::<2>(qv);
+        // PairStatic is #[repr(C)] { meff, law }: two f64 per pair; the radii are the
+        // particles'
+        let q2 = _mm_slli_epi32::<1>(qv);
         let sb = rows.statics.as_ptr() as *const f64;
-        let meff = _mm256_i32gather_pd::<8>(sb, q4);
-        let radi = _mm256_i32gather_pd::<8>(sb.add(1), q4);
-        let radj = _mm256_i32gather_pd::<8>(sb.add(2), q4);
+        let meff = _mm256_i32gather_pd::<8>(sb, q2);
+        let radi = _mm256_i32gather_pd::<8>(p.radius.as_ptr(), iv);
+        let radj = _mm256_i32gather_pd::<8>(p.radius.as_ptr(), jv);
         let vec3 = |base: *const Vec3, idx: __m128i| {
             let b = base as *const f64;
             [

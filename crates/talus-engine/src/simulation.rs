@@ -946,6 +946,7 @@ impl Simulation {
             let torque = SharedMut::new(&mut p.torque[..n_rows]);
             let state = KernelView {
                 x: &p.x,
+                radius: &p.radius,
                 v: &p.v,
                 omega: &p.omega,
                 shift: &p.shift,
