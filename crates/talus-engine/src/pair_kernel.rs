@@ -12,7 +12,8 @@
 //!    rebuilt since), which makes the common "still apart" case a store-free, well
 //!    predicted path.
 //! 2. **Contact law** for the touching pairs, in row order. With AVX2, four pairs at a
-//!    time (`contact_group_avx2`); otherwise, for the last pairs of a chunk, and for
+//!    time, two such groups computed together (`contact_compute2_avx2`) and scattered
+//!    in order (`contact_scatter_avx2`); otherwise, for the last pairs of a chunk, and for
 //!    groups that mix in a law without history, one at a time ([`contact_scalar`]).
 //!    Both compute every quantity with the same IEEE operations in the same order (the
 //!    lanes of a vector operation round exactly like scalar operations, and Rust never

@@ -103,7 +103,7 @@ simd_fn! {
 }
 
 simd_fn! {
-    /// Pass 2 in groups of four touching pairs with AVX2 ([`contact_group_avx2`]); returns
+    /// Pass 2 in groups of four touching pairs with AVX2 ([`contact_compute2_avx2`]); returns
     /// how many pairs it did (a multiple of four), the rest being left to the scalar path.
     /// Groups with a law without history are done by [`contact_scalar`].
     ///
@@ -135,37 +135,57 @@ simd_fn! {
         let c0 = &table.params[0];
         let uniform = table.params.iter().all(|l| l == c0) && c0.model.has_history();
         let broadcast = LawLanes::new([c0; 4]);
+        // the laws of the group of four from touching pair `m` on (none when one of them
+        // has no history: that group is done by the scalar path)
+        let law_of = |m: usize| {
+            if uniform {
+                return Some(broadcast);
+            }
+            let q: [usize; 4] = std::array::from_fn(|l| *t.q.get_unchecked(m + l) as usize);
+            let laws = q.map(|q| &table.params[rows.statics[q].law as usize]);
+            if laws.iter().any(|l| !l.model.has_history()) {
+                None
+            } else {
+                Some(LawLanes::new(laws))
+            }
+        };
         let mut m = 0;
         while m + 4 <= n_touch {
-            let q: [usize; 4] = std::array::from_fn(|l| *t.q.get_unchecked(m + l) as usize);
-            let law = if uniform {
-                broadcast
-            } else {
-                let laws = q.map(|q| &table.params[rows.statics[q].law as usize]);
-                if laws.iter().any(|l| !l.model.has_history()) {
-                    for l in m..m + 4 {
-                        contact_scalar(c, t, l, out);
-                    }
-                    m += 4;
-                    continue;
+            let Some(law) = law_of(m) else {
+                for l in m..m + 4 {
+                    contact_scalar(c, t, l, out);
                 }
-                LawLanes::new(laws)
+                m += 4;
+                continue;
             };
-            // the partners of a later group are fetched meanwhile (their states are
+            // the partners of later groups are fetched meanwhile (their states are
             // scattered over memory, which the gathers would otherwise wait for)
-            if m + AHEAD + 4 <= n_touch {
-                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-                for l in m + AHEAD..m + AHEAD + 4 {
-                    let j = *t.j.get_unchecked(l) as usize;
-                    _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
-                    _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
-                    let q = *t.q.get_unchecked(l) as usize;
-                    let pp = *rows.partner_pos.get_unchecked(q) as usize;
-                    _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            for l in (m + AHEAD).min(n_touch)..(m + AHEAD + 8).min(n_touch) {
+                let j = *t.j.get_unchecked(l) as usize;
+                _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
+                let q = *t.q.get_unchecked(l) as usize;
+                let pp = *rows.partner_pos.get_unchecked(q) as usize;
+                _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
+            }
+            // two groups at a time, computed together (their chains of roots and
+            // divisions overlap), then scattered in row order (each group reads only its
+            // own pairs' histories); a group without a second one is computed twice
+            let second = if m + 8 <= n_touch { law_of(m + 4) } else { None };
+            match second {
+                Some(law_b) => {
+                    let [a, b] = contact_compute2_avx2(c, [&law, &law_b], t, [m, m + 4], out.hist);
+                    contact_scatter_avx2(c, t, m, &a, out);
+                    contact_scatter_avx2(c, t, m + 4, &b, out);
+                    m += 8;
+                }
+                None => {
+                    let [a, _] = contact_compute2_avx2(c, [&law, &law], t, [m, m], out.hist);
+                    contact_scatter_avx2(c, t, m, &a, out);
+                    m += 4;
                 }
             }
-            contact_group_avx2(c, &law, t, m, out);
-            m += 4;
         }
         m
     }
@@ -209,26 +229,42 @@ impl LawLanes {
     }
 }
 
+/// What the contact law gives four pairs, lane by lane: force, torque vector, the owner's
+/// torque (`R_i t`), new histories, overlaps, radii and the pairs' partner positions.
+#[derive(Clone, Copy)]
+struct Group {
+    f: [std::arch::x86_64::__m256d; 3],
+    tor: [std::arch::x86_64::__m256d; 3],
+    rt: [std::arch::x86_64::__m256d; 3],
+    s: [std::arch::x86_64::__m256d; 3],
+    overlap: std::arch::x86_64::__m256d,
+    radi: std::arch::x86_64::__m256d,
+    radj: std::arch::x86_64::__m256d,
+    ppv: std::arch::x86_64::__m128i,
+}
+
 simd_fn! {
-    /// Pass 2 for the four touching pairs `m..m + 4` of `t` in the lanes of AVX2 vectors,
-    /// operation for operation as [`contact_scalar`] (see `ContactGeometry::pair`,
-    /// `hertz_history::force` and `history_contact`, whose lines are mirrored in order).
-    /// The two history laws share one path (Hooke's Hertz factor is 1, and multiplying by
-    /// 1 is exact); the branches of the law become masks: `limit_damping`, the Coulomb
-    /// test (LAMMPS' `sqrt(|f_s|^2) > fn`, whose outcome the scalar path's test on the
-    /// squares reproduces) and the sliding rescale, whose lanes are computed for all four
-    /// pairs, without a branch, and blended in where they apply.
+    /// Pass 2's contact law for the two groups of four touching pairs of `t` from `m[0]`
+    /// and `m[1]` on (with laws `law[0]`, `law[1]`) in the lanes of AVX2 vectors, operation
+    /// for operation as [`contact_scalar`] (see `ContactGeometry::pair`,
+    /// `hertz_history::force` and `history_contact`, whose lines are mirrored in order),
+    /// every operation done for the one group and then the other, so that their long
+    /// chains of roots and divisions are in flight together. The two history laws share
+    /// one path (Hooke's Hertz factor is 1, and multiplying by 1 is exact); the branches of
+    /// the law become masks: `limit_damping`, the Coulomb test (LAMMPS' `sqrt(|f_s|^2) >
+    /// fn`, whose outcome the scalar path's test on the squares reproduces) and the sliding
+    /// rescale, computed for all lanes, without a branch, and blended in where they apply.
     ///
     /// # Safety
-    /// As [`contacts_avx2`], with `m + 4 <= n_touch` and history laws in all four lanes.
+    /// As [`contacts_avx2`], with `m[g] + 4 <= n_touch` and history laws in all lanes.
     #[inline]
-    unsafe fn contact_group_avx2(
+    unsafe fn contact_compute2_avx2(
         c: &Chunk,
-        law: &LawLanes,
+        law: [&LawLanes; 2],
         t: &Touching<'_>,
-        m: usize,
-        out: &mut Sums,
-    ) {
+        m: [usize; 2],
+        hist: &[Vec3],
+    ) -> [Group; 2] {
         let Chunk {
             p,
             rows,
@@ -237,6 +273,195 @@ simd_fn! {
             dt,
             ..
         } = *c;
+        use std::arch::x86_64::*;
+        type P = [__m256d; 2];
+        let add = |a: P, b: P| -> P { [_mm256_add_pd(a[0], b[0]), _mm256_add_pd(a[1], b[1])] };
+        let sub = |a: P, b: P| -> P { [_mm256_sub_pd(a[0], b[0]), _mm256_sub_pd(a[1], b[1])] };
+        let mul = |a: P, b: P| -> P { [_mm256_mul_pd(a[0], b[0]), _mm256_mul_pd(a[1], b[1])] };
+        let div = |a: P, b: P| -> P { [_mm256_div_pd(a[0], b[0]), _mm256_div_pd(a[1], b[1])] };
+        let sqrt = |a: P| -> P { [_mm256_sqrt_pd(a[0]), _mm256_sqrt_pd(a[1])] };
+        let and = |a: P, b: P| -> P { [_mm256_and_pd(a[0], b[0]), _mm256_and_pd(a[1], b[1])] };
+        let andnot =
+            |a: P, b: P| -> P { [_mm256_andnot_pd(a[0], b[0]), _mm256_andnot_pd(a[1], b[1])] };
+        let xor = |a: P, b: P| -> P { [_mm256_xor_pd(a[0], b[0]), _mm256_xor_pd(a[1], b[1])] };
+        let blendv = |a: P, b: P, k: P| -> P {
+            [
+                _mm256_blendv_pd(a[0], b[0], k[0]),
+                _mm256_blendv_pd(a[1], b[1], k[1]),
+            ]
+        };
+        let lt = |a: P, b: P| -> P {
+            [
+                _mm256_cmp_pd::<_CMP_LT_OQ>(a[0], b[0]),
+                _mm256_cmp_pd::<_CMP_LT_OQ>(a[1], b[1]),
+            ]
+        };
+        let gt = |a: P, b: P| -> P {
+            [
+                _mm256_cmp_pd::<_CMP_GT_OQ>(a[0], b[0]),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(a[1], b[1]),
+            ]
+        };
+        let neq = |a: P, b: P| -> P {
+            [
+                _mm256_cmp_pd::<_CMP_NEQ_UQ>(a[0], b[0]),
+                _mm256_cmp_pd::<_CMP_NEQ_UQ>(a[1], b[1]),
+            ]
+        };
+        let two = |x: __m256d| -> P { [x, x] };
+        let [la, lb] = law;
+        let kn = [la.kn, lb.kn];
+        let kt = [la.kt, lb.kt];
+        let gamma_n = [la.gamma_n, lb.gamma_n];
+        let gamma_t = [la.gamma_t, lb.gamma_t];
+        let mu = [la.mu, lb.mu];
+        let limit = [la.limit, lb.limit];
+        let hertz = [la.hertz, lb.hertz];
+        let p0 = rows.pair_start[first] as usize;
+        // indices of each group: pairs q, owners i (slots), partners j, histories h
+        let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
+        let index = |g: usize| {
+            let mg = m[g];
+            let qv = _mm_loadu_si128(t.q.as_ptr().add(mg) as *const __m128i);
+            let kv = _mm_loadu_si128(t.k.as_ptr().add(mg) as *const __m128i);
+            let iv = _mm_add_epi32(kv, _mm_set1_epi32(first as i32));
+            let jv = _mm_loadu_si128(t.j.as_ptr().add(mg) as *const __m128i);
+            let hv = _mm_sub_epi32(qv, _mm_set1_epi32(p0 as i32));
+            let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
+            (qv, iv, jv, hv, ppv)
+        };
+        let (ia, ib) = (index(0), index(1));
+        let ppv = [ia.4, ib.4];
+        // PairStatic is #[repr(C)] { meff, law }: two f64 per pair; the radii are the
+        // particles'
+        let sb = rows.statics.as_ptr() as *const f64;
+        let rb = p.radius.as_ptr();
+        let meff: P = [
+            _mm256_i32gather_pd::<8>(sb, _mm_slli_epi32::<1>(ia.0)),
+            _mm256_i32gather_pd::<8>(sb, _mm_slli_epi32::<1>(ib.0)),
+        ];
+        let radi: P = [
+            _mm256_i32gather_pd::<8>(rb, ia.1),
+            _mm256_i32gather_pd::<8>(rb, ib.1),
+        ];
+        let radj: P = [
+            _mm256_i32gather_pd::<8>(rb, ia.2),
+            _mm256_i32gather_pd::<8>(rb, ib.2),
+        ];
+        let vec3 = |base: *const Vec3, a: __m128i, b: __m128i| -> [P; 3] {
+            let f = base as *const f64;
+            let (a, b) = (three(a), three(b));
+            std::array::from_fn(|k| {
+                [
+                    _mm256_i32gather_pd::<8>(f.add(k), a),
+                    _mm256_i32gather_pd::<8>(f.add(k), b),
+                ]
+            })
+        };
+        let vi = vec3(p.v.as_ptr(), ia.1, ib.1);
+        let vj = vec3(p.v.as_ptr(), ia.2, ib.2);
+        let wi = vec3(p.omega.as_ptr(), ia.1, ib.1);
+        let wj = vec3(p.omega.as_ptr(), ia.2, ib.2);
+        let mut s = vec3(hist.as_ptr(), ia.3, ib.3);
+        let load = |v: &[f64]| -> P {
+            [
+                _mm256_loadu_pd(v.as_ptr().add(m[0])),
+                _mm256_loadu_pd(v.as_ptr().add(m[1])),
+            ]
+        };
+        let dx = [load(t.dx), load(t.dy), load(t.dz)];
+        let rsq = load(t.rsq);
+        let one = two(_mm256_set1_pd(1.0));
+        let zero = two(_mm256_setzero_pd());
+        let sign = two(_mm256_set1_pd(-0.0));
+
+        // ContactGeometry::pair
+        let r = sqrt(rsq);
+        let rinv = div(one, r);
+        let rsqinv = div(one, rsq);
+        let vr = [sub(vi[0], vj[0]), sub(vi[1], vj[1]), sub(vi[2], vj[2])];
+        let vnnr = add(add(mul(vr[0], dx[0]), mul(vr[1], dx[1])), mul(vr[2], dx[2]));
+        let vn: [P; 3] = std::array::from_fn(|a| mul(mul(dx[a], vnnr), rsqinv));
+        let vt: [P; 3] = std::array::from_fn(|a| sub(vr[a], vn[a]));
+        let wr: [P; 3] =
+            std::array::from_fn(|a| mul(add(mul(radi, wi[a]), mul(radj, wj[a])), rinv));
+        let vtr = [
+            sub(vt[0], sub(mul(dx[2], wr[1]), mul(dx[1], wr[2]))),
+            sub(vt[1], sub(mul(dx[0], wr[2]), mul(dx[2], wr[0]))),
+            sub(vt[2], sub(mul(dx[1], wr[0]), mul(dx[0], wr[1]))),
+        ];
+        let radsum = add(radi, radj);
+        let overlap = sub(radsum, r);
+        // the Hertz factor, 1 for Hooke
+        let polyhertz = blendv(one, sqrt(div(mul(mul(overlap, radi), radj), radsum)), hertz);
+
+        // hertz_history::force (hooke_history::force without the factor)
+        let damp = mul(mul(mul(meff, gamma_n), vnnr), rsqinv);
+        let mut ccel = sub(mul(mul(kn, overlap), rinv), damp);
+        ccel = mul(ccel, polyhertz);
+        let clamp = and(limit, lt(ccel, zero));
+        ccel = andnot(clamp, ccel);
+
+        // history_contact
+        if update {
+            let dtv = two(_mm256_set1_pd(dt));
+            s = std::array::from_fn(|a| add(s[a], mul(vtr[a], dtv)));
+        }
+        let shrmag2 = add(add(mul(s[0], s[0]), mul(s[1], s[1])), mul(s[2], s[2]));
+        let rsht = mul(
+            add(add(mul(s[0], dx[0]), mul(s[1], dx[1])), mul(s[2], dx[2])),
+            rsqinv,
+        );
+        if update {
+            s = std::array::from_fn(|a| sub(s[a], mul(rsht, dx[a])));
+        }
+        let mgt = mul(meff, gamma_t);
+        let neg_polyhertz = xor(polyhertz, sign);
+        let mut fs: [P; 3] =
+            std::array::from_fn(|a| mul(neg_polyhertz, add(mul(kt, s[a]), mul(mgt, vtr[a]))));
+        let fsmag2 = add(add(mul(fs[0], fs[0]), mul(fs[1], fs[1])), mul(fs[2], fs[2]));
+        let fn_ = mul(mu, andnot(sign, mul(ccel, r)));
+        let fsmag = sqrt(fsmag2);
+        let sliding = gt(fsmag, fn_);
+        let nonzero = neq(shrmag2, zero);
+        let rescale = and(sliding, nonzero);
+        let cancel = andnot(nonzero, sliding);
+        let ratio = div(fn_, fsmag);
+        for a in 0..3 {
+            let c = div(mul(mgt, vtr[a]), kt);
+            s[a] = blendv(s[a], sub(mul(ratio, add(s[a], c)), c), rescale);
+            fs[a] = andnot(cancel, blendv(fs[a], mul(fs[a], ratio), rescale));
+        }
+        let f: [P; 3] = std::array::from_fn(|a| add(mul(dx[a], ccel), fs[a]));
+        let tor = [
+            mul(rinv, sub(mul(dx[1], fs[2]), mul(dx[2], fs[1]))),
+            mul(rinv, sub(mul(dx[2], fs[0]), mul(dx[0], fs[2]))),
+            mul(rinv, sub(mul(dx[0], fs[1]), mul(dx[1], fs[0]))),
+        ];
+        let rt: [P; 3] = std::array::from_fn(|a| mul(radi, tor[a]));
+        std::array::from_fn(|g| Group {
+            f: f.map(|v| v[g]),
+            tor: tor.map(|v| v[g]),
+            rt: rt.map(|v| v[g]),
+            s: s.map(|v| v[g]),
+            overlap: overlap[g],
+            radi: radi[g],
+            radj: radj[g],
+            ppv: ppv[g],
+        })
+    }
+}
+
+simd_fn! {
+    /// The scatter of a group computed by [`contact_compute2_avx2`] for the touching pairs
+    /// `m..m + 4`: force entries, histories, owner sums (lane by lane in row order) and the
+    /// overlap check.
+    ///
+    /// # Safety
+    /// As [`contact_compute2_avx2`].
+    #[inline]
+    unsafe fn contact_scatter_avx2(c: &Chunk, t: &Touching<'_>, m: usize, g: &Group, out: &mut Sums) {
+        let Chunk { p, rows, first, .. } = *c;
         let (hist, lower, fc, tc, st, worst) = out.parts();
         use crate::simd::{load3, store3, transpose4};
         use std::arch::x86_64::*;
@@ -255,145 +480,19 @@ simd_fn! {
                 _mm256_mul_pd($a, $b)
             };
         }
-        macro_rules! div {
-            ($a:expr, $b:expr) => {
-                _mm256_div_pd($a, $b)
-            };
-        }
-        let LawLanes {
-            kn,
-            kt,
-            gamma_n,
-            gamma_t,
-            mu,
-            limit,
-            hertz,
-        } = *law;
-        let p0 = rows.pair_start[first] as usize;
-        // indices: pairs q, owners k (in the chunk) and i (slots), partners j, histories h
-        // (`Touching` keeps its vectors the same length, checked once by the caller)
-        let (tq, tk) = (t.q.get_unchecked(m..m + 4), t.k.get_unchecked(m..m + 4));
-        let qv = _mm_loadu_si128(tq.as_ptr() as *const __m128i);
-        let kv = _mm_loadu_si128(tk.as_ptr() as *const __m128i);
-        let iv = _mm_add_epi32(kv, _mm_set1_epi32(first as i32));
-        let jv = _mm_loadu_si128(t.j.as_ptr().add(m) as *const __m128i);
-        let hv = _mm_sub_epi32(qv, _mm_set1_epi32(p0 as i32));
-        let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
-        let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
-        let (i3, j3, h3) = (three(iv), three(jv), three(hv));
-        // PairStatic is #[repr(C)] { meff, law }: two f64 per pair; the radii are the
-        // particles'
-        let q2 = _mm_slli_epi32::<1>(qv);
-        let sb = rows.statics.as_ptr() as *const f64;
-        let meff = _mm256_i32gather_pd::<8>(sb, q2);
-        let radi = _mm256_i32gather_pd::<8>(p.radius.as_ptr(), iv);
-        let radj = _mm256_i32gather_pd::<8>(p.radius.as_ptr(), jv);
-        let vec3 = |base: *const Vec3, idx: __m128i| {
-            let b = base as *const f64;
-            [
-                _mm256_i32gather_pd::<8>(b, idx),
-                _mm256_i32gather_pd::<8>(b.add(1), idx),
-                _mm256_i32gather_pd::<8>(b.add(2), idx),
-            ]
-        };
-        let vi = vec3(p.v.as_ptr(), i3);
-        let vj = vec3(p.v.as_ptr(), j3);
-        let wi = vec3(p.omega.as_ptr(), i3);
-        let wj = vec3(p.omega.as_ptr(), j3);
-        let mut s = vec3(hist.as_ptr(), h3);
-        let dx = [
-            _mm256_loadu_pd(t.dx.as_ptr().add(m)),
-            _mm256_loadu_pd(t.dy.as_ptr().add(m)),
-            _mm256_loadu_pd(t.dz.as_ptr().add(m)),
-        ];
-        let rsq = _mm256_loadu_pd(t.rsq.as_ptr().add(m));
-        let one = _mm256_set1_pd(1.0);
+        let Group {
+            f,
+            tor,
+            rt,
+            s,
+            overlap,
+            radi,
+            radj,
+            ppv,
+        } = *g;
         let zero = _mm256_setzero_pd();
-        let sign = _mm256_set1_pd(-0.0);
-
-        // ContactGeometry::pair
-        let r = _mm256_sqrt_pd(rsq);
-        let rinv = div!(one, r);
-        let rsqinv = div!(one, rsq);
-        let vr = [sub!(vi[0], vj[0]), sub!(vi[1], vj[1]), sub!(vi[2], vj[2])];
-        let vnnr = add!(
-            add!(mul!(vr[0], dx[0]), mul!(vr[1], dx[1])),
-            mul!(vr[2], dx[2])
-        );
-        let vn: [__m256d; 3] = std::array::from_fn(|a| mul!(mul!(dx[a], vnnr), rsqinv));
-        let vt: [__m256d; 3] = std::array::from_fn(|a| sub!(vr[a], vn[a]));
-        let wr: [__m256d; 3] =
-            std::array::from_fn(|a| mul!(add!(mul!(radi, wi[a]), mul!(radj, wj[a])), rinv));
-        let vtr = [
-            sub!(vt[0], sub!(mul!(dx[2], wr[1]), mul!(dx[1], wr[2]))),
-            sub!(vt[1], sub!(mul!(dx[0], wr[2]), mul!(dx[2], wr[0]))),
-            sub!(vt[2], sub!(mul!(dx[1], wr[0]), mul!(dx[0], wr[1]))),
-        ];
-        let radsum = add!(radi, radj);
-        let overlap = sub!(radsum, r);
-        // the Hertz factor, 1 for Hooke
-        let polyhertz = _mm256_blendv_pd(
-            one,
-            _mm256_sqrt_pd(div!(mul!(mul!(overlap, radi), radj), radsum)),
-            hertz,
-        );
-
-        // hertz_history::force (hooke_history::force without the factor)
-        let damp = mul!(mul!(mul!(meff, gamma_n), vnnr), rsqinv);
-        let mut ccel = sub!(mul!(mul!(kn, overlap), rinv), damp);
-        ccel = mul!(ccel, polyhertz);
-        let clamp = _mm256_and_pd(limit, _mm256_cmp_pd::<_CMP_LT_OQ>(ccel, zero));
-        ccel = _mm256_andnot_pd(clamp, ccel);
-
-        // history_contact
-        if update {
-            let dtv = _mm256_set1_pd(dt);
-            s = std::array::from_fn(|a| add!(s[a], mul!(vtr[a], dtv)));
-        }
-        let shrmag2 = add!(add!(mul!(s[0], s[0]), mul!(s[1], s[1])), mul!(s[2], s[2]));
-        let rsht = mul!(
-            add!(
-                add!(mul!(s[0], dx[0]), mul!(s[1], dx[1])),
-                mul!(s[2], dx[2])
-            ),
-            rsqinv
-        );
-        if update {
-            s = std::array::from_fn(|a| sub!(s[a], mul!(rsht, dx[a])));
-        }
-        let mgt = mul!(meff, gamma_t);
-        let neg_polyhertz = _mm256_xor_pd(polyhertz, sign);
-        let mut fs: [__m256d; 3] =
-            std::array::from_fn(|a| mul!(neg_polyhertz, add!(mul!(kt, s[a]), mul!(mgt, vtr[a]))));
-        let fsmag2 = add!(
-            add!(mul!(fs[0], fs[0]), mul!(fs[1], fs[1])),
-            mul!(fs[2], fs[2])
-        );
-        let fn_ = mul!(mu, _mm256_andnot_pd(sign, mul!(ccel, r)));
-        // LAMMPS' test, sqrt(|f_s|^2) > fn, in every lane (the scalar path's shortcut on
-        // the squares has the same outcome; here the root is taken for all four lanes, and
-        // the rescale below computed for all four and blended in: a branch on "some lane
-        // slides", true for about half of the groups, mispredicted often enough to cost
-        // more than the root and the divisions)
-        let fsmag = _mm256_sqrt_pd(fsmag2);
-        let sliding = _mm256_cmp_pd::<_CMP_GT_OQ>(fsmag, fn_);
-        let nonzero = _mm256_cmp_pd::<_CMP_NEQ_UQ>(shrmag2, zero);
-        let rescale = _mm256_and_pd(sliding, nonzero);
-        let cancel = _mm256_andnot_pd(nonzero, sliding);
-        let ratio = div!(fn_, fsmag);
-        for a in 0..3 {
-            let c = div!(mul!(mgt, vtr[a]), kt);
-            s[a] = _mm256_blendv_pd(s[a], sub!(mul!(ratio, add!(s[a], c)), c), rescale);
-            fs[a] = _mm256_andnot_pd(cancel, _mm256_blendv_pd(fs[a], mul!(fs[a], ratio), rescale));
-        }
-        let f: [__m256d; 3] = std::array::from_fn(|a| add!(mul!(dx[a], ccel), fs[a]));
-        let tor = [
-            mul!(rinv, sub!(mul!(dx[1], fs[2]), mul!(dx[2], fs[1]))),
-            mul!(rinv, sub!(mul!(dx[2], fs[0]), mul!(dx[0], fs[2]))),
-            mul!(rinv, sub!(mul!(dx[0], fs[1]), mul!(dx[1], fs[0]))),
-        ];
-        let rt: [__m256d; 3] = std::array::from_fn(|a| mul!(radi, tor[a]));
-
+        let p0 = rows.pair_start[first] as usize;
+        let (tq, tk) = (t.q.get_unchecked(m..m + 4), t.k.get_unchecked(m..m + 4));
         // Scatter, lane by lane in row order. Lanes are turned into records by 4x4
         // transposes: (f, t_x) and (t_y, t_z) make the 48-byte force entry; the owner sums
         // are read-modify-writes of three doubles (as 2 + 1), so that lanes of one owner
