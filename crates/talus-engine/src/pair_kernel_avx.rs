@@ -135,12 +135,9 @@ simd_fn! {
         let c0 = &table.params[0];
         let uniform = table.params.iter().all(|l| l == c0) && c0.model.has_history();
         let broadcast = LawLanes::new([c0; 4]);
-        // the laws of the group of four from touching pair `m` on (none when one of them
-        // has no history: that group is done by the scalar path)
-        let law_of = |m: usize| {
-            if uniform {
-                return Some(broadcast);
-            }
+        // the laws of the group of four from touching pair `m` on, in a table of several
+        // (none when one of them has no history: that group is done by the scalar path)
+        let mixed_law = |m: usize| {
             let q: [usize; 4] = std::array::from_fn(|l| *t.q.get_unchecked(m + l) as usize);
             let laws = q.map(|q| &table.params[rows.statics[q].law as usize]);
             if laws.iter().any(|l| !l.model.has_history()) {
@@ -150,41 +147,61 @@ simd_fn! {
             }
         };
         let mut m = 0;
+        let (mut law_a, mut law_b) = (broadcast, broadcast);
         while m + 4 <= n_touch {
-            let Some(law) = law_of(m) else {
-                for l in m..m + 4 {
-                    contact_scalar(c, t, l, out);
+            // two groups at a time where there are two with history laws (computed
+            // together, so that their chains of roots and divisions overlap, then
+            // scattered in row order; each group reads only its own pairs' histories),
+            // else one (computed twice); one law is the same reference twice, so that the
+            // compiler keeps its coefficients once
+            let both = if uniform {
+                m + 8 <= n_touch
+            } else {
+                let Some(la) = mixed_law(m) else {
+                    for l in m..m + 4 {
+                        contact_scalar(c, t, l, out);
+                    }
+                    m += 4;
+                    continue;
+                };
+                law_a = la;
+                match if m + 8 <= n_touch { mixed_law(m + 4) } else { None } {
+                    Some(lb) => {
+                        law_b = lb;
+                        true
+                    }
+                    None => {
+                        law_b = la;
+                        false
+                    }
                 }
-                m += 4;
-                continue;
+            };
+            let laws = if uniform {
+                [&broadcast, &broadcast]
+            } else {
+                [&law_a, &law_b]
             };
             // the partners of later groups are fetched meanwhile (their states are
             // scattered over memory, which the gathers would otherwise wait for)
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            for l in (m + AHEAD).min(n_touch)..(m + AHEAD + 8).min(n_touch) {
-                let j = *t.j.get_unchecked(l) as usize;
-                _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
-                _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
-                let q = *t.q.get_unchecked(l) as usize;
-                let pp = *rows.partner_pos.get_unchecked(q) as usize;
-                _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
+            if m + AHEAD + 8 <= n_touch {
+                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                for l in m + AHEAD..m + AHEAD + 8 {
+                    let j = *t.j.get_unchecked(l) as usize;
+                    _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
+                    let q = *t.q.get_unchecked(l) as usize;
+                    let pp = *rows.partner_pos.get_unchecked(q) as usize;
+                    _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
+                }
             }
-            // two groups at a time, computed together (their chains of roots and
-            // divisions overlap), then scattered in row order (each group reads only its
-            // own pairs' histories); a group without a second one is computed twice
-            let second = if m + 8 <= n_touch { law_of(m + 4) } else { None };
-            match second {
-                Some(law_b) => {
-                    let [a, b] = contact_compute2_avx2(c, [&law, &law_b], t, [m, m + 4], out.hist);
-                    contact_scatter_avx2(c, t, m, &a, out);
-                    contact_scatter_avx2(c, t, m + 4, &b, out);
-                    m += 8;
-                }
-                None => {
-                    let [a, _] = contact_compute2_avx2(c, [&law, &law], t, [m, m], out.hist);
-                    contact_scatter_avx2(c, t, m, &a, out);
-                    m += 4;
-                }
+            let mb = if both { m + 4 } else { m };
+            let [ga, gb] = contact_compute2_avx2(c, laws, t, [m, mb], out.hist);
+            contact_scatter_avx2(c, t, m, &ga, out);
+            if both {
+                contact_scatter_avx2(c, t, m + 4, &gb, out);
+                m += 8;
+            } else {
+                m += 4;
             }
         }
         m
@@ -439,16 +456,22 @@ simd_fn! {
             mul(rinv, sub(mul(dx[0], fs[1]), mul(dx[1], fs[0]))),
         ];
         let rt: [P; 3] = std::array::from_fn(|a| mul(radi, tor[a]));
-        std::array::from_fn(|g| Group {
-            f: f.map(|v| v[g]),
-            tor: tor.map(|v| v[g]),
-            rt: rt.map(|v| v[g]),
-            s: s.map(|v| v[g]),
-            overlap: overlap[g],
-            radi: radi[g],
-            radj: radj[g],
-            ppv: ppv[g],
-        })
+        // (spelt out: a closure over the group here was left uninlined, its copies in memory)
+        macro_rules! group {
+            ($g:expr) => {
+                Group {
+                    f: [f[0][$g], f[1][$g], f[2][$g]],
+                    tor: [tor[0][$g], tor[1][$g], tor[2][$g]],
+                    rt: [rt[0][$g], rt[1][$g], rt[2][$g]],
+                    s: [s[0][$g], s[1][$g], s[2][$g]],
+                    overlap: overlap[$g],
+                    radi: radi[$g],
+                    radj: radj[$g],
+                    ppv: ppv[$g],
+                }
+            };
+        }
+        [group!(0), group!(1)]
     }
 }
 

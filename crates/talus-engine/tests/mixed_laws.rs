@@ -27,11 +27,11 @@ fn run() -> (u64, usize) {
     );
     hooke_h.limit_damping = true;
     let hooke = ContactParams::new(ContactModel::Hooke, 1.5e5, None, 2000.0, None, 0.4, false);
-    let mut table = ContactTable::uniform(3, hertz.clone());
-    table.set(0, 1, hooke_h.clone());
+    let mut table = ContactTable::uniform(3, hertz);
+    table.set(0, 1, hooke_h);
     table.set(1, 1, hooke_h);
-    table.set(0, 2, hooke.clone());
-    table.set(1, 2, hertz.clone());
+    table.set(0, 2, hooke);
+    table.set(1, 2, hertz);
     table.set(2, 2, hooke);
     let domain = Domain {
         lo: [0.0, 0.0, 0.0],
