@@ -345,13 +345,9 @@ impl NeighborList {
             }
             cell *= 1.26;
         };
-        // cells are numbered with the axis of the fewest cells fastest and that of the most
-        // slowest (ties in x, y, z order): consecutive cells, and the slots sorted by cell,
-        // then have their neighbours across the slowest axis one layer of the two others
-        // away, the least there is (the scan below only needs each run of three cells
-        // along the fastest axis to be contiguous)
-        let mut axes = [0usize, 1, 2];
-        axes.sort_by_key(|&a| dims[a]);
+        // cells numbered in `axes_fewest_first` order (the scan below only needs each run
+        // of three cells along the fastest axis to be contiguous)
+        let axes = crate::shared::axes_fewest_first(dims);
         let dims_in_order = axes.map(|a| dims[a]);
         self.cell_size = cell;
         self.grid_origin = lo;
@@ -442,11 +438,11 @@ impl NeighborList {
     /// Spatial order of the locals (by cell of a grid of edge `cutoff`), for
     /// [`Particles::permute`]. Results do not depend on the order; speed does.
     ///
-    /// The cells are in the grid's order (the binning's: the axis of the fewest
-    /// cells varies fastest and that of the most slowest), so that the neighbours of a particle across the slowest axis,
-    /// the farthest in memory, are one layer of the two shortest axes away: a heap long
-    /// in x, thin in y and not high has its partners in the next layer of cells within
-    /// the caches, where a layer of its long axis would not be.
+    /// The cells are in the grid's order (the axis of the fewest cells varies fastest and
+    /// that of the most slowest), so that the neighbours of a particle across the slowest
+    /// axis, the farthest in memory, are one layer of the two shortest axes away: a heap
+    /// long in x, thin in y and not high has its partners in the next layer of cells
+    /// within the caches, where a layer of its long axis would not be.
     pub fn spatial_order(&mut self, p: &Particles, cutoff: f64, order: &mut Vec<u32>) {
         assert_eq!(p.n_slots(), p.n_local, "sort before ghosts are built");
         self.bin(p, cutoff);

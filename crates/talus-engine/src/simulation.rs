@@ -1060,39 +1060,20 @@ impl Simulation {
                     omega: w,
                     id: &id[r.clone()],
                 };
-                end.walls = body_forces_chunk(&view, walls, g, wh, wf, fc, tc, update, dt, !near);
-                if near {
-                    // the chunk's part of the near list (in slot order)
+                // the chunk's part of the near list (in slot order)
+                let near = near.then(|| {
                     let (a, b) = (
                         near_list.partition_point(|&k| (k as usize) < r.start),
                         near_list.partition_point(|&k| (k as usize) < r.end),
                     );
-                    let w = near_walls_chunk(
-                        &near_list[a..b],
-                        r.start,
-                        &view,
-                        walls,
-                        wh,
-                        wf,
-                        fc,
-                        tc,
-                        update,
-                        dt,
-                    );
-                    let mut s = StepStats::none();
-                    worse_overlap(&mut s, end.walls.0, end.walls.1);
-                    worse_overlap(&mut s, w.0, w.1);
-                    end.walls = (
-                        s.max_overlap_fraction,
-                        s.max_overlap_ids,
-                        min_id(end.walls.2, w.2),
-                    );
-                }
+                    (&near_list[a..b], r.start)
+                });
+                end.stats = body_forces_chunk(&view, walls, g, near, wh, wf, fc, tc, update, dt);
             }
             let walled = Instant::now();
             end.seconds[1] = (walled - gathered).as_secs_f64();
             if finish {
-                end.bad_velocity = final_integrate_chunk(
+                let bad = final_integrate_chunk(
                     &kick[r.clone()],
                     &frozen[r.clone()],
                     fc,
@@ -1102,32 +1083,18 @@ impl Simulation {
                     v,
                     w,
                 );
+                end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
                 end.seconds[2] = walled.elapsed().as_secs_f64();
             }
             end
         });
-        let none = (0.0, (u64::MAX, u64::MAX), None);
-        let (frac, ids, nonfinite) =
-            self.chunk_ends[..nchunks]
-                .iter()
-                .map(|e| e.walls)
-                .fold(none, |a, b| {
-                    let mut s = StepStats {
-                        max_overlap_fraction: a.0,
-                        max_overlap_ids: a.1,
-                        ..Default::default()
-                    };
-                    worse_overlap(&mut s, b.0, b.1);
-                    (s.max_overlap_fraction, s.max_overlap_ids, min_id(a.2, b.2))
-                });
-        worse_overlap(&mut stats, frac, ids);
-        stats.nonfinite = nonfinite;
-        if finish {
-            let bad = self.chunk_ends[..nchunks]
-                .iter()
-                .map(|e| e.bad_velocity)
-                .fold(None, min_id);
-            stats.nonfinite = min_id(stats.nonfinite, bad);
+        for e in &self.chunk_ends[..nchunks] {
+            worse_overlap(
+                &mut stats,
+                e.stats.max_overlap_fraction,
+                e.stats.max_overlap_ids,
+            );
+            stats.nonfinite = min_id(stats.nonfinite, e.stats.nonfinite);
         }
         self.stats = stats;
         self.wall_force_fresh = true;
@@ -1523,20 +1490,18 @@ unsafe fn gather_chunk_avx2(
 }
 
 /// What one chunk's end of the force computation found: the walls' worst overlap and the
-/// lowest id with a non-finite force, the lowest id with a non-finite state after the
-/// second half-kick, and the seconds of its parts (gather, body forces and walls, kick).
+/// lowest id with a non-finite force or, after the second half-kick, state, and the
+/// seconds of its parts (gather, body forces and walls, kick).
 #[derive(Clone, Copy, Debug)]
 struct ChunkEnd {
-    walls: (f64, (u64, u64), Option<u64>),
-    bad_velocity: Option<u64>,
+    stats: StepStats,
     seconds: [f64; 3],
 }
 
 impl Default for ChunkEnd {
     fn default() -> Self {
         ChunkEnd {
-            walls: (0.0, (u64::MAX, u64::MAX), None),
-            bad_velocity: None,
+            stats: StepStats::none(),
             seconds: [0.0; 3],
         }
     }
@@ -1553,30 +1518,33 @@ struct WallView<'a> {
     id: &'a [u64],
 }
 
-/// Gravity, walls (in order) and freezing for one chunk of particles; returns the largest
-/// wall overlap and the smallest id with a non-finite force.
+/// Gravity, walls (in order) and freezing for one chunk of particles: the walls on every
+/// particle with `near` `None`, else, after gravity, only on the mobile ones of the list
+/// `near` (`(slots, first)`: slots of the chunk that starts at slot `first`). Returns the
+/// largest wall overlap and the smallest id with a non-finite force (`contacts` zero).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn body_forces_chunk(
     p: &WallView,
     walls: &[crate::wall::Wall],
     g: Vec3,
+    near: Option<(&[u32], usize)>,
     wh: &mut [Vec3],
     wf: &mut [Vec3],
     fc: &mut [Vec3],
     tc: &mut [Vec3],
     update: bool,
     dt: f64,
-    with_walls: bool,
-) -> (f64, (u64, u64), Option<u64>) {
+) -> StepStats {
     let nw = walls.len();
     let mut worst = StepStats::none();
-    let mut bad = None;
     // the chunk's slices, so that the loop indexes them without bounds checks
     let n = fc.len();
     let (frozen, mass, radius) = (&p.frozen[..n], &p.mass[..n], &p.radius[..n]);
     let (x, v, omega, id) = (&p.x[..n], &p.v[..n], &p.omega[..n], &p.id[..n]);
     let (tc, wh, wf) = (&mut tc[..n], &mut wh[..n * nw], &mut wf[..n * nw]);
+    let with_walls = near.is_none();
+    let mut bad = None;
     for k in 0..n {
         if frozen[k] {
             fc[k] = ZERO;
@@ -1595,7 +1563,23 @@ fn body_forces_chunk(
             bad = min_id(bad, Some(id[k]));
         }
     }
-    (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
+    if let Some((list, first)) = near {
+        for &k in list {
+            let k = k as usize - first;
+            if frozen[k] {
+                continue;
+            }
+            let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
+            let (f, tq) = (&mut fc[k], &mut tc[k]);
+            let q = (x[k], v[k], omega[k], radius[k], mass[k], id[k]);
+            walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
+            if !finite(f, tq) {
+                bad = min_id(bad, Some(id[k]));
+            }
+        }
+    }
+    worst.nonfinite = bad;
+    worst
 }
 
 thread_local! {
@@ -1635,42 +1619,6 @@ fn walls_on(
 #[inline(always)]
 fn finite(f: &Vec3, tq: &Vec3) -> bool {
     (f[0] + f[1] + f[2] + tq[0] + tq[1] + tq[2]).is_finite()
-}
-
-/// The walls on the mobile locals of `near` (slots of the chunk that starts at slot
-/// `first`, whose particles `p`, wall histories `wh`, wall forces `wf`, forces `fc` and
-/// torques `tc` are given from that slot on), after gravity: returns the largest wall
-/// overlap and the smallest id with a non-finite force among them.
-#[allow(clippy::too_many_arguments)]
-fn near_walls_chunk(
-    near: &[u32],
-    first: usize,
-    p: &WallView,
-    walls: &[crate::wall::Wall],
-    wh: &mut [Vec3],
-    wf: &mut [Vec3],
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
-    update: bool,
-    dt: f64,
-) -> (f64, (u64, u64), Option<u64>) {
-    let nw = walls.len();
-    let mut worst = StepStats::none();
-    let mut bad = None;
-    for &k in near {
-        let k = k as usize - first;
-        if p.frozen[k] {
-            continue;
-        }
-        let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
-        let (f, tq) = (&mut fc[k], &mut tc[k]);
-        let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], p.mass[k], p.id[k]);
-        walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
-        if !finite(f, tq) {
-            bad = min_id(bad, Some(p.id[k]));
-        }
-    }
-    (worst.max_overlap_fraction, worst.max_overlap_ids, bad)
 }
 
 /// FNV-1a, 64 bit.

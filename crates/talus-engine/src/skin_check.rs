@@ -91,9 +91,8 @@ const CELLS_PER_TASK: usize = 128;
 #[derive(Debug, Default)]
 pub struct SkinCheck {
     dims: [usize; 3],
-    /// The step of the cell number along each axis: the axis of the fewest cells varies
-    /// fastest and that of the most slowest (ties in x, y, z order), the order of the
-    /// neighbour grid's cells, by which the particles are sorted.
+    /// The step of the cell number along each axis, in `shared::axes_fewest_first` order
+    /// (as the neighbour grid's cells, by which the particles are sorted).
     stride: [usize; 3],
     periodic: [bool; 3],
     /// The skin, which is also the largest displacement allowed anywhere (cells two apart
@@ -163,8 +162,7 @@ impl SkinCheck {
             pitch_min *= 1.26;
         };
         self.dims = dims;
-        let mut axes = [0usize, 1, 2];
-        axes.sort_by_key(|&a| dims[a]);
+        let axes = crate::shared::axes_fewest_first(dims);
         self.stride[axes[0]] = 1;
         self.stride[axes[1]] = dims[axes[0]];
         self.stride[axes[2]] = dims[axes[0]] * dims[axes[1]];
