@@ -72,9 +72,16 @@ fn both_rules_give_the_same_physics() {
         .split(", ")
         .map(number)
         .collect();
-    assert_eq!(causes.len(), 3);
+    assert_eq!(causes.len(), 2);
     assert_eq!(checks(&relative) - kept, builds(&relative));
-    assert!(causes[0] + causes[1] <= builds(&relative));
+    assert_eq!(causes[0] + causes[1], builds(&relative));
+    let searched = number(
+        field(&relative, "failed checks: ")
+            .split("movers searched: ")
+            .nth(1)
+            .unwrap(),
+    );
+    assert!(searched > 0.0);
     let (a, b) = (ke(&lammps), ke(&relative));
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");

@@ -123,6 +123,8 @@ pub struct NeighborList {
     pub cell_size: f64,
     grid_origin: Vec3,
     grid_dims: [usize; 3],
+    /// The axes of the grid's cell numbers, fastest first.
+    grid_axes: [usize; 3],
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     cell_slots: Vec<u32>,
@@ -223,6 +225,168 @@ impl NeighborList {
     pub fn lower_range(&self, j: usize) -> std::ops::Range<usize> {
         (self.full_start[j] - self.pair_start[j]) as usize
             ..(self.full_start[j + 1] - self.pair_start[j + 1]) as usize
+    }
+
+    /// Whether local `i` touches, at the positions now, a slot whose id is not in its full
+    /// row (a contact the lists miss), for `moved` the largest displacement of any slot
+    /// since the build. The slots searched are those binned at the last build within
+    /// `R_i + R_max + |D_i| + moved` of `i`'s position then, which the ghosts must cover
+    /// (see `skin_check`). The test is the pair kernel's, `|d|^2 < (R_i + R_j)^2` on the
+    /// canonical separation now, so a pair counts as missing exactly when the kernel
+    /// would have found it touching; a NaN distance counts too.
+    pub fn gained_contact(&self, p: &Particles, i: usize, r_max: f64, moved: f64) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        match crate::simd::level() {
+            // SAFETY: the CPU has the features (checked at run time).
+            crate::simd::Level::Avx512 => {
+                return unsafe { self.gained_contact_avx512(p, i, r_max, moved) }
+            }
+            crate::simd::Level::Avx2 => {
+                return unsafe { self.gained_contact_avx2(p, i, r_max, moved) }
+            }
+            crate::simd::Level::Scalar => {}
+        }
+        self.gained_contact_with(p, i, r_max, moved, Scan::Scalar)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl")]
+    unsafe fn gained_contact_avx512(
+        &self,
+        p: &Particles,
+        i: usize,
+        r_max: f64,
+        moved: f64,
+    ) -> bool {
+        self.gained_contact_with(p, i, r_max, moved, Scan::Avx512)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn gained_contact_avx2(&self, p: &Particles, i: usize, r_max: f64, moved: f64) -> bool {
+        self.gained_contact_with(p, i, r_max, moved, Scan::Avx2)
+    }
+
+    #[inline(always)]
+    fn gained_contact_with(
+        &self,
+        p: &Particles,
+        i: usize,
+        r_max: f64,
+        moved: f64,
+        scan: Scan,
+    ) -> bool {
+        let (dims, axes, lo) = (self.grid_dims, self.grid_axes, self.grid_origin);
+        let (x, x0, sh) = (p.x[i], p.x_at_build[i], p.shift[i]);
+        let bi = [x0[0] + sh[0], x0[1] + sh[1], x0[2] + sh[2]];
+        let di = [x[0] - x0[0], x[1] - x0[1], x[2] - x0[2]];
+        let di = (di[0] * di[0] + di[1] * di[1] + di[2] * di[2]).sqrt();
+        // the candidates' extra reach over `R_i + R_j` at the build, with a margin against
+        // rounding (a NaN displacement searches nothing and is reported below)
+        let extra = (di + moved) * (1.0 + 1e-9) + 1e-300;
+        if !extra.is_finite() {
+            return true;
+        }
+        let (idi, ri, fi) = (p.id[i], p.radius[i], p.frozen[i]);
+        let reach = ri + r_max + extra;
+        let inv = 1.0 / self.cell_size;
+        // the cells along each of the grid's axes (fastest first) that the reach touches
+        let span = |k: usize| {
+            let a = axes[k];
+            (
+                cell_index((bi[a] - reach - lo[a]) * inv, dims[k]),
+                cell_index((bi[a] + reach - lo[a]) * inv, dims[k]),
+            )
+        };
+        let ((x0c, x1c), (y0c, y1c), (z0c, z1c)) = (span(0), span(1), span(2));
+        let (fs, ps) = (self.full_start[i] as usize, self.pair_start[i] as usize);
+        let (fe, pe) = (
+            self.full_start[i + 1] as usize,
+            self.pair_start[i + 1] as usize,
+        );
+        let higher = &self.partner_id[ps..pe];
+        let lower = &self.lower_id[fs - ps..fe - pe];
+        let b = &self.binned;
+        let mut hits = [0u32; 256];
+        for z in z0c..=z1c {
+            for y in y0c..=y1c {
+                let row = (z * dims[1] + y) * dims[0];
+                let s0 = self.cell_start[row + x0c] as usize;
+                let s1 = self.cell_start[row + x1c + 1] as usize;
+                let n = match scan {
+                    // SAFETY: the features checked by the caller; `hits` has room for the
+                    // run and the spare entries of the compress-stores.
+                    #[cfg(target_arch = "x86_64")]
+                    Scan::Avx512 if s1 - s0 + 8 <= hits.len() => unsafe {
+                        scan_avx512(bi, ri, extra, b, s0, s1, &mut hits, 0)
+                    },
+                    #[cfg(target_arch = "x86_64")]
+                    Scan::Avx2 if s1 - s0 + 8 <= hits.len() => unsafe {
+                        scan_avx2(bi, ri, extra, b, s0, s1, &mut hits, 0)
+                    },
+                    _ => {
+                        // (scalar, or a run too long for the buffer: every slot of the
+                        // run is a candidate, in pieces)
+                        let mut k = s0;
+                        let mut gained = false;
+                        while k < s1 {
+                            let m = (s1 - k).min(hits.len());
+                            for (h, kk) in hits.iter_mut().zip(k..k + m) {
+                                *h = kk as u32;
+                            }
+                            gained |=
+                                self.any_missing(p, i, idi, ri, fi, &hits[..m], higher, lower);
+                            k += m;
+                        }
+                        if gained {
+                            return true;
+                        }
+                        continue;
+                    }
+                };
+                if self.any_missing(p, i, idi, ri, fi, &hits[..n], higher, lower) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// Whether a binned slot of `cands` touches local `i` now and is not in its row.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn any_missing(
+        &self,
+        p: &Particles,
+        i: usize,
+        idi: u64,
+        ri: f64,
+        fi: bool,
+        cands: &[u32],
+        higher: &[u64],
+        lower: &[u64],
+    ) -> bool {
+        for &k in cands {
+            let j = self.cell_slots[k as usize] as usize;
+            let idj = p.id[j];
+            if idj == idi || (fi && p.frozen[j]) {
+                continue;
+            }
+            let d = separation(p, i, j);
+            let r = ri + p.radius[j];
+            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= r * r {
+                continue;
+            }
+            let listed = if idj > idi {
+                higher.contains(&idj)
+            } else {
+                lower.contains(&idj)
+            };
+            if !listed {
+                return true;
+            }
+        }
+        false
     }
 
     /// Keeps the current pairs as the "previous build" from which the next build takes
@@ -352,6 +516,7 @@ impl NeighborList {
         self.cell_size = cell;
         self.grid_origin = lo;
         self.grid_dims = dims_in_order;
+        self.grid_axes = axes;
         let ncell = dims[0] * dims[1] * dims[2];
         let (along, dims) = (dims, dims_in_order);
         resize_roomy(&mut self.cell_of, n, 0);

@@ -119,9 +119,9 @@ pub(crate) fn cell_index(c: f64, n: usize) -> usize {
 }
 
 /// The axes of a grid of `dims` cells from the fewest cells to the most (ties in x, y, z
-/// order): the order in which cell numbers vary, fastest first, in the neighbour grid and
-/// the skin check's lattice, so that a particle's neighbours across the slowest axis are
-/// one layer of the two others away in memory (particles are sorted by cell).
+/// order): the order in which cell numbers vary, fastest first, in the neighbour grid, so
+/// that a particle's neighbours across the slowest axis are one layer of the two others
+/// away in memory (particles are sorted by cell).
 pub(crate) fn axes_fewest_first(dims: [usize; 3]) -> [usize; 3] {
     let mut axes = [0usize, 1, 2];
     axes.sort_by_key(|&a| dims[a]);

@@ -4,8 +4,9 @@
 //! 1. **Initial integration** (`fix nve/sphere`): `v += dt/2 F/m`, `x += dt v`,
 //!    `w += dt/2 T/I` with `I = 0.4 m R^2`; frozen particles are skipped. The largest
 //!    displacement since the last neighbour build is measured on the way.
-//! 2. **Neighbours**: if the lists may miss a contact ([`crate::skin_check`]: under the
-//!    default rule, asked only once some particle has moved more than half the skin), or
+//! 2. **Neighbours**: if the lists miss a contact ([`crate::skin_check`]: under the
+//!    default rule, the ghosts are moved and the particles that moved half the skin or
+//!    more searched; under LAMMPS' rule, once one did), or
 //!    particles are waiting to be inserted or deleted: wrap periodic coordinates, delete
 //!    particles in outflow regions and those asked for, insert waiting particles, sort
 //!    spatially (every `sort_every` builds), build ghosts and lists, carry histories by id.
@@ -25,7 +26,7 @@ use crate::neighbor::{build_periodic_ghosts, chunk, NeighborList, PairForce, CHU
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
-use crate::skin_check::{NeighborCheck, SkinCheck};
+use crate::skin_check::{ghost_halo, NeighborCheck, SkinCheck, FAR_SKINS};
 use crate::timers::{Phase, Timers};
 use crate::vec3::{Vec3, ZERO};
 use serde::{Deserialize, Serialize};
@@ -229,7 +230,7 @@ pub struct Simulation {
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
-    /// The lattice of [`NeighborCheck::Relative`] and its counts.
+    /// The counts of [`NeighborCheck::Relative`]'s checks.
     pub skin_check: SkinCheck,
     /// Force of each wall on each local touching it in the last force evaluation
     /// (`n_walls` per local; entries of walls not touched are stale, and never read:
@@ -332,13 +333,20 @@ impl Simulation {
             .expect("a domain decomposition needs a non-periodic axis");
         let mut d = Decomposition::new(comm, axis, (dom.lo[axis], dom.hi[axis]));
         let h = d.histogram(xs.map(|x| x[axis]), 4096);
-        d.cuts = d.cuts_from_histogram(&h, Self::min_slab(r_max, config.skin));
+        let halo = ghost_halo(r_max, config.skin, config.neighbor_check);
+        d.cuts = d.cuts_from_histogram(&h, Self::min_slab(halo));
         d
     }
 
-    /// The thinnest slab: one interaction range (so ghosts come from neighbours only).
-    fn min_slab(r_max: f64, skin: f64) -> f64 {
-        (2.0 * r_max + skin) * 1.01
+    /// The thinnest slab for ghosts reaching `halo`: a little more (so ghosts come from
+    /// neighbours only).
+    fn min_slab(halo: f64) -> f64 {
+        halo * 1.01
+    }
+
+    /// How far the ghosts reach ([`ghost_halo`]), with a margin against rounding.
+    fn halo(&self) -> f64 {
+        ghost_halo(self.r_max, self.config.skin, self.config.neighbor_check) * (1.0 + 1e-9)
     }
 
     /// Restores a simulation saved by [`Simulation::state`] over the processes of `comm`
@@ -551,12 +559,30 @@ impl Simulation {
         }
         let mut want = moved > half_skin * half_skin;
         let mut t1 = t1;
+        let mut ghosts_moved = false;
         if want && moved.is_finite() && self.config.neighbor_check == NeighborCheck::Relative {
+            // (the check searches the ghosts at their positions now)
+            self.move_ghosts();
+            ghosts_moved = true;
+            t1 = self.timers.lap(Phase::Other, t1);
+            self.take_comm_time(Phase::Other);
             let n = self.particles.n_local;
-            let p = &self.particles;
+            let (p, nl) = (&self.particles, &self.neighbor);
             let comm = self.decomp.as_ref().map(|d| &*d.comm);
-            want = !self.skin_check.lists_hold(&p.x[..n], moved, comm);
+            let (r_max, far) = (self.r_max, moved.sqrt());
+            let gained = |i: usize| nl.gained_contact(p, i, r_max, far);
+            let chunk_moved = &self.chunk_f64[..n.div_ceil(CHUNK)];
+            want = !self.skin_check.lists_hold(
+                &p.x[..n],
+                &p.x_at_build[..n],
+                chunk_moved,
+                moved,
+                self.config.skin,
+                comm,
+                &gained,
+            );
             t1 = self.timers.lap(Phase::Neighbor, t1);
+            self.take_comm_time(Phase::Neighbor);
         }
         let t2 = if want {
             self.rebuild();
@@ -564,10 +590,9 @@ impl Simulation {
             self.take_comm_time(Phase::Neighbor);
             t
         } else {
-            if let Some(d) = &mut self.decomp {
-                d.update_ghosts(&mut self.particles);
+            if !ghosts_moved {
+                self.move_ghosts();
             }
-            self.particles.update_ghosts();
             let t = self.timers.lap(Phase::Other, t1);
             self.take_comm_time(Phase::Other);
             t
@@ -578,6 +603,15 @@ impl Simulation {
             self.timers.lap(Phase::Comm, t4);
         }
         self.step += 1;
+    }
+
+    /// Copies the locals' positions and velocities to their ghosts (from other processes
+    /// too).
+    fn move_ghosts(&mut self) {
+        if let Some(d) = &mut self.decomp {
+            d.update_ghosts(&mut self.particles);
+        }
+        self.particles.update_ghosts();
     }
 
     /// Moves the decomposition's communication time out of `phase`, which contained it.
@@ -700,6 +734,7 @@ impl Simulation {
         // (a restored simulation builds its first lists in rebuild_lists_as_saved, from the
         // histories it installed; every build here retires the rows of the one before)
         self.neighbor.retire_rows(&mut self.particles);
+        let halo = self.halo();
         let p = &mut self.particles;
         p.clear_ghosts();
         let dom = &self.config.domain;
@@ -783,7 +818,7 @@ impl Simulation {
         if let Some(d) = &mut self.decomp {
             #[allow(clippy::manual_is_multiple_of)]
             if self.neighbor.builds % d.balance_every == 0 {
-                d.balance(p, Self::min_slab(self.r_max, self.config.skin));
+                d.balance(p, Self::min_slab(halo));
             }
             d.migrate(p, &mut self.neighbor);
         }
@@ -795,14 +830,13 @@ impl Simulation {
             p.permute(&self.order, &mut self.scratch);
         }
         if let Some(d) = &mut self.decomp {
-            d.exchange_ghosts(p, cutoff * (1.0 + 1e-9));
+            d.exchange_ghosts(p, halo);
         }
-        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
+        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, halo);
         self.neighbor
             .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
-        self.place_on_lattice();
         self.find_near_walls();
         self.refresh_kick();
     }
@@ -815,7 +849,7 @@ impl Simulation {
         let p = &self.particles;
         let n = p.n_local;
         let walls = &self.config.domain.walls;
-        let reach = 2.0 * self.config.skin;
+        let reach = FAR_SKINS * self.config.skin;
         let blocks = n.div_ceil(crate::neighbor::BLOCK);
         if self.near_parts.len() < blocks {
             self.near_parts.resize_with(blocks, Vec::new);
@@ -841,18 +875,6 @@ impl Simulation {
         self.near_walls_for.clone_from(walls);
     }
 
-    /// Places the locals on the relative rule's lattice by their positions at the build.
-    fn place_on_lattice(&mut self) {
-        let n = self.particles.n_local;
-        self.skin_check.at_build(
-            &self.config.domain,
-            &self.particles.x_at_build[..n],
-            self.r_max,
-            self.config.skin,
-            self.decomp.as_ref().map(|d| (d.axis, d.cuts.as_slice())),
-        );
-    }
-
     fn refresh_kick(&mut self) {
         let dtf = 0.5 * self.config.dt;
         // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
@@ -875,17 +897,17 @@ impl Simulation {
     /// Rebuilds ghosts and lists from the positions of the last build (restore): the
     /// lists are then those the saved run had, and nothing in the state changes.
     fn rebuild_lists_as_saved(&mut self) {
+        let halo = self.halo();
         let p = &mut self.particles;
         p.clear_ghosts();
         let n = p.n_local;
         let current = p.x[..n].to_vec();
         p.x[..n].copy_from_slice(&p.x_at_build[..n]);
         let dom = &self.config.domain;
-        let cutoff = 2.0 * self.r_max + self.config.skin;
         if let Some(d) = &mut self.decomp {
-            d.exchange_ghosts(p, cutoff * (1.0 + 1e-9));
+            d.exchange_ghosts(p, halo);
         }
-        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, cutoff * (1.0 + 1e-9));
+        build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, halo);
         self.neighbor
             .build(p, self.r_max, self.config.contacts.n_types);
         self.neighbor.builds -= 1;
@@ -894,7 +916,6 @@ impl Simulation {
             d.update_ghosts(p);
         }
         p.update_ghosts();
-        self.place_on_lattice();
         self.find_near_walls();
         self.refresh_kick();
     }

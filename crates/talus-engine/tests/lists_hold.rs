@@ -218,3 +218,51 @@ fn rows_that_overflow_their_window_are_complete() {
         assert_eq!(got, want, "row of {id}");
     }
 }
+
+/// Two spheres on either side of a periodic face, 0.116 cm apart across it at the build
+/// (beyond the interaction range `2 R + skin` = 0.11 cm, so not listed), one at rest 0.115
+/// cm from its face (farther than that range), the other 0.001 cm from its face moving
+/// towards it at 100 cm/s: they touch after it moved 1.6 skins, before two. Only the moving
+/// one is searched by the relative rule, and only a ghost reaching beyond the interaction
+/// range (the resting one's periodic image) shows it the contact; the contact must be
+/// listed from its first step.
+#[test]
+fn a_contact_across_a_periodic_face_beyond_the_interaction_range_is_listed() {
+    let domain = Domain {
+        lo: [0.0, 0.0, 0.0],
+        hi: [1.0, 1.0, 1.0],
+        periodic: [true, true, true],
+        walls: vec![],
+        outflow: vec![],
+    };
+    let table = ContactTable::uniform(1, ContactParams::paper_cgs());
+    let cfg = SimConfig::new(domain, table, 1e-5, 0.01);
+    let mass = ParticleInit::lammps_mass(R, 2.5);
+    let sphere = |id: u64, x: f64, v: f64| ParticleInit {
+        id,
+        kind: 0,
+        radius: R,
+        mass,
+        x: [x, 0.5, 0.5],
+        v: [v, 0.0, 0.0],
+        omega: [0.0; 3],
+        frozen: false,
+    };
+    let parts = [sphere(1, 0.999, 100.0), sphere(2, 0.115, 0.0)];
+    for check in [NeighborCheck::Relative, NeighborCheck::Lammps] {
+        let mut c = cfg.clone();
+        c.neighbor_check = check;
+        let mut sim = Simulation::new(c, &parts);
+        sim.setup();
+        assert!(!listed(&sim, 1, 2));
+        let mut touched = 0;
+        for step in 1..=40 {
+            sim.step();
+            if !touching(&sim).is_empty() {
+                touched += 1;
+                assert!(listed(&sim, 1, 2), "{check:?} step {step}: not listed");
+            }
+        }
+        assert!(touched > 0, "{check:?}: they never touched");
+    }
+}
