@@ -228,25 +228,26 @@ impl NeighborList {
     }
 
     /// Whether local `i` touches, at the positions now, a slot whose id is not in its full
-    /// row (a contact the lists miss), for `moved` the largest displacement of any slot
-    /// since the build. The slots searched are those binned at the last build within
-    /// `R_i + R_max + |D_i| + moved` of `i`'s position then, which the ghosts must cover
-    /// (see `skin_check`). The test is the pair kernel's, `|d|^2 < (R_i + R_j)^2` on the
+    /// row (a contact the lists miss). The slots searched are those binned at the last
+    /// build within `R_i + R_max + |D_i| + max(|D_i|, half_skin)` of `i`'s position then
+    /// (`D_i` its displacement since), which the ghosts must cover (see `skin_check`):
+    /// every pair that touches and was not listed has `|D_i| + |D_j| >= 2 half_skin`, and
+    /// the one of the two that moved more, searched as a mover, reaches the other. The test is the pair kernel's, `|d|^2 < (R_i + R_j)^2` on the
     /// canonical separation now, so a pair counts as missing exactly when the kernel
     /// would have found it touching; a NaN distance counts too.
-    pub fn gained_contact(&self, p: &Particles, i: usize, r_max: f64, moved: f64) -> bool {
+    pub fn gained_contact(&self, p: &Particles, i: usize, r_max: f64, half_skin: f64) -> bool {
         #[cfg(target_arch = "x86_64")]
         match crate::simd::level() {
             // SAFETY: the CPU has the features (checked at run time).
             crate::simd::Level::Avx512 => {
-                return unsafe { self.gained_contact_avx512(p, i, r_max, moved) }
+                return unsafe { self.gained_contact_avx512(p, i, r_max, half_skin) }
             }
             crate::simd::Level::Avx2 => {
-                return unsafe { self.gained_contact_avx2(p, i, r_max, moved) }
+                return unsafe { self.gained_contact_avx2(p, i, r_max, half_skin) }
             }
             crate::simd::Level::Scalar => {}
         }
-        self.gained_contact_with(p, i, r_max, moved, Scan::Scalar)
+        self.gained_contact_with(p, i, r_max, half_skin, Scan::Scalar)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -256,15 +257,21 @@ impl NeighborList {
         p: &Particles,
         i: usize,
         r_max: f64,
-        moved: f64,
+        half_skin: f64,
     ) -> bool {
-        self.gained_contact_with(p, i, r_max, moved, Scan::Avx512)
+        self.gained_contact_with(p, i, r_max, half_skin, Scan::Avx512)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn gained_contact_avx2(&self, p: &Particles, i: usize, r_max: f64, moved: f64) -> bool {
-        self.gained_contact_with(p, i, r_max, moved, Scan::Avx2)
+    unsafe fn gained_contact_avx2(
+        &self,
+        p: &Particles,
+        i: usize,
+        r_max: f64,
+        half_skin: f64,
+    ) -> bool {
+        self.gained_contact_with(p, i, r_max, half_skin, Scan::Avx2)
     }
 
     #[inline(always)]
@@ -273,7 +280,7 @@ impl NeighborList {
         p: &Particles,
         i: usize,
         r_max: f64,
-        moved: f64,
+        half_skin: f64,
         scan: Scan,
     ) -> bool {
         let (dims, axes, lo) = (self.grid_dims, self.grid_axes, self.grid_origin);
@@ -283,7 +290,7 @@ impl NeighborList {
         let di = (di[0] * di[0] + di[1] * di[1] + di[2] * di[2]).sqrt();
         // the candidates' extra reach over `R_i + R_j` at the build, with a margin against
         // rounding (a NaN displacement searches nothing and is reported below)
-        let extra = (di + moved) * (1.0 + 1e-9) + 1e-300;
+        let extra = (di + di.max(half_skin)) * (1.0 + 1e-9) + 1e-300;
         if !extra.is_finite() {
             return true;
         }

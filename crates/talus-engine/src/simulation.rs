@@ -569,8 +569,8 @@ impl Simulation {
             let n = self.particles.n_local;
             let (p, nl) = (&self.particles, &self.neighbor);
             let comm = self.decomp.as_ref().map(|d| &*d.comm);
-            let (r_max, far) = (self.r_max, moved.sqrt());
-            let gained = |i: usize| nl.gained_contact(p, i, r_max, far);
+            let (r_max, half) = (self.r_max, 0.5 * self.config.skin);
+            let gained = |i: usize| nl.gained_contact(p, i, r_max, half);
             let chunk_moved = &self.chunk_f64[..n.div_ceil(CHUNK)];
             want = !self.skin_check.lists_hold(
                 &p.x[..n],
