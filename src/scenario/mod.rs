@@ -512,8 +512,15 @@ fn validate(
     if let Some(sk) = t.skin {
         finite_pos(ck, "time.skin", sk);
     }
-    // periodic boxes must hold two cutoffs
+    // periodic boxes must hold two cutoffs, and under the relative rule the ghosts' reach
+    // (one image of a particle per face)
     let skin = t.skin.unwrap_or(0.1 * d_max);
+    let relative = t.neighbor_check.unwrap_or_default() == talus_engine::NeighborCheck::Relative;
+    let reach = talus_engine::skin_check::ghost_halo(
+        0.5 * d_max,
+        skin,
+        talus_engine::NeighborCheck::Relative,
+    );
     for p in &d.periodic {
         let a = p.index();
         let l = d.hi[a] - d.lo[a];
@@ -524,6 +531,16 @@ fn validate(
                     "the periodic length {l} along {:?} is below two interaction ranges ({})",
                     p,
                     2.0 * (d_max + skin)
+                ),
+            );
+        } else if relative && d_max > 0.0 && l < reach * (1.0 + 1e-6) {
+            ck.err(
+                "domain.periodic",
+                format!(
+                    "the periodic length {l} along {:?} is below the reach of the relative \
+                     rebuild rule's ghosts (largest diameter + 4 skins = {reach}): use a \
+                     smaller skin or time.neighbor_check = \"lammps\"",
+                    p
                 ),
             );
         }
@@ -806,6 +823,20 @@ max_time = 0.01
             p.starts_with("s.toml:14:18: time.neighbor_check: unknown variant `often`"),
             "{p}"
         );
+    }
+
+    /// A periodic width that holds two interaction ranges but not the relative rule's
+    /// ghosts (a skin of 3 diameters): an error naming the key, not under LAMMPS' rule.
+    #[test]
+    fn a_periodic_width_below_the_relative_rules_reach_is_refused() {
+        let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-5\nskin = 0.3");
+        let p = problems(&t);
+        assert!(
+            p.contains("domain.periodic: the periodic length 1 along Y is below the reach of the relative rebuild rule's ghosts"),
+            "{p}"
+        );
+        let t = t.replace("skin = 0.3", "skin = 0.3\nneighbor_check = \"lammps\"");
+        assert!(load_str(Path::new("s.toml"), &t).is_ok());
     }
 
     #[test]

@@ -344,6 +344,16 @@ impl Simulation {
         halo * 1.01
     }
 
+    /// Whether the relative rule decides: its searches need one periodic image of a
+    /// particle per face, so every periodic length must hold the ghosts' reach (else the
+    /// lists are rebuilt by LAMMPS' rule, which needs one interaction range).
+    fn relative_check_applies(&self) -> bool {
+        let dom = &self.config.domain;
+        let halo = self.halo();
+        self.config.neighbor_check == NeighborCheck::Relative
+            && (0..3).all(|a| !dom.periodic[a] || dom.hi[a] - dom.lo[a] >= halo)
+    }
+
     /// How far the ghosts reach ([`ghost_halo`]), with a margin against rounding.
     fn halo(&self) -> f64 {
         ghost_halo(self.r_max, self.config.skin, self.config.neighbor_check) * (1.0 + 1e-9)
@@ -560,7 +570,7 @@ impl Simulation {
         let mut want = moved > half_skin * half_skin;
         let mut t1 = t1;
         let mut ghosts_moved = false;
-        if want && moved.is_finite() && self.config.neighbor_check == NeighborCheck::Relative {
+        if want && moved.is_finite() && self.relative_check_applies() {
             // (the check searches the ghosts at their positions now)
             self.move_ghosts();
             ghosts_moved = true;
