@@ -128,9 +128,9 @@ pub struct BenchResult {
     /// their seconds.
     pub checks: (u64, u64, f64),
     /// Of the checks that failed, those on a particle having moved the largest
-    /// displacement allowed (`talus_engine::skin_check::FAR_SKINS` skins); and the movers
-    /// searched for missed contacts in all checks.
-    pub check_fails: (u64, u64),
+    /// displacement allowed (`talus_engine::skin_check::FAR_SKINS` skins); the movers
+    /// tested for missed contacts in all checks, and those searched for their candidates.
+    pub check_fails: (u64, u64, u64),
     /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence).
     pub build_parts: [f64; 5],
     /// Pairs in the half list at the end.
@@ -171,7 +171,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let builds0 = sim.neighbor.builds;
     let ck = &sim.skin_check;
     let checks0 = (ck.checks, ck.kept, ck.seconds);
-    let fails0 = (ck.failed_far, ck.searched);
+    let fails0 = (ck.failed_far, ck.tested, ck.searched);
     let parts0 = sim.neighbor.build_seconds;
     // (the workers poll from here on: its set-up allocates, before the counted half)
     let _awake = talus_engine::KeepAwake::new();
@@ -203,7 +203,8 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         },
         check_fails: (
             sim.skin_check.failed_far - fails0.0,
-            sim.skin_check.searched - fails0.1,
+            sim.skin_check.tested - fails0.1,
+            sim.skin_check.searched - fails0.2,
         ),
         build_parts: std::array::from_fn(|k| sim.neighbor.build_seconds[k] - parts0[k]),
         pairs: sim.neighbor.n_pairs(),
@@ -256,11 +257,12 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     let failed = r.checks.0 - r.checks.1;
     let _ = writeln!(
         s,
-        "failed checks: {} on a particle moved {} skins, {} on a missed contact; movers searched: {:.0} a check",
+        "failed checks: {} on a particle moved {} skins, {} on a missed contact; movers tested: {:.0} a check, searched: {:.0} a build",
         r.check_fails.0,
         talus_engine::skin_check::FAR_SKINS,
         failed - r.check_fails.0,
-        r.check_fails.1 as f64 / r.checks.0.max(1) as f64
+        r.check_fails.1 as f64 / r.checks.0.max(1) as f64,
+        r.check_fails.2 as f64 / r.builds.max(1) as f64
     );
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
         let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);

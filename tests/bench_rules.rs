@@ -75,13 +75,10 @@ fn both_rules_give_the_same_physics() {
     assert_eq!(causes.len(), 2);
     assert_eq!(checks(&relative) - kept, builds(&relative));
     assert_eq!(causes[0] + causes[1], builds(&relative));
-    let searched = number(
-        field(&relative, "failed checks: ")
-            .split("movers searched: ")
-            .nth(1)
-            .unwrap(),
-    );
-    assert!(searched > 0.0);
+    let movers = field(&relative, "failed checks: ");
+    let tested = number(movers.split("movers tested: ").nth(1).unwrap());
+    let searched = number(movers.split("searched: ").nth(1).unwrap());
+    assert!(tested > 0.0 && searched > 0.0);
     let (a, b) = (ke(&lammps), ke(&relative));
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");

@@ -227,73 +227,67 @@ impl NeighborList {
             ..(self.full_start[j + 1] - self.pair_start[j + 1]) as usize
     }
 
-    /// Whether local `i` touches, at the positions now, a slot whose id is not in its full
-    /// row (a contact the lists miss). The slots searched are those binned at the last
-    /// build within `R_i + R_max + |D_i| + max(|D_i|, half_skin)` of `i`'s position then
-    /// (`D_i` its displacement since), which the ghosts must cover (see `skin_check`):
-    /// every pair that touches and was not listed has `|D_i| + |D_j| >= 2 half_skin`, and
-    /// the one of the two that moved more, searched as a mover, reaches the other. The test is the pair kernel's, `|d|^2 < (R_i + R_j)^2` on the
-    /// canonical separation now, so a pair counts as missing exactly when the kernel
-    /// would have found it touching; a NaN distance counts too.
-    pub fn gained_contact(&self, p: &Particles, i: usize, r_max: f64, half_skin: f64) -> bool {
+    /// Appends to `out` the slots within `R_i + R_j + extra` of local `i` at the last build
+    /// (positions then, image shifts applied) that are not in its full row (other than
+    /// itself, or both frozen): the particles that can touch `i` before the next build
+    /// without being listed, while the two displacements since the build sum below
+    /// `extra` (the ghosts must reach that far, see `skin_check`).
+    pub fn unlisted_near(&self, p: &Particles, i: usize, r_max: f64, extra: f64, out: &mut Vec<u32>) {
         #[cfg(target_arch = "x86_64")]
         match crate::simd::level() {
             // SAFETY: the CPU has the features (checked at run time).
             crate::simd::Level::Avx512 => {
-                return unsafe { self.gained_contact_avx512(p, i, r_max, half_skin) }
+                return unsafe { self.unlisted_near_avx512(p, i, r_max, extra, out) }
             }
             crate::simd::Level::Avx2 => {
-                return unsafe { self.gained_contact_avx2(p, i, r_max, half_skin) }
+                return unsafe { self.unlisted_near_avx2(p, i, r_max, extra, out) }
             }
             crate::simd::Level::Scalar => {}
         }
-        self.gained_contact_with(p, i, r_max, half_skin, Scan::Scalar)
+        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Scalar)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512vl")]
-    unsafe fn gained_contact_avx512(
+    unsafe fn unlisted_near_avx512(
         &self,
         p: &Particles,
         i: usize,
         r_max: f64,
-        half_skin: f64,
-    ) -> bool {
-        self.gained_contact_with(p, i, r_max, half_skin, Scan::Avx512)
+        extra: f64,
+        out: &mut Vec<u32>,
+    ) {
+        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Avx512)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn gained_contact_avx2(
+    unsafe fn unlisted_near_avx2(
         &self,
         p: &Particles,
         i: usize,
         r_max: f64,
-        half_skin: f64,
-    ) -> bool {
-        self.gained_contact_with(p, i, r_max, half_skin, Scan::Avx2)
+        extra: f64,
+        out: &mut Vec<u32>,
+    ) {
+        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Avx2)
     }
 
     #[inline(always)]
-    fn gained_contact_with(
+    fn unlisted_near_with(
         &self,
         p: &Particles,
         i: usize,
         r_max: f64,
-        half_skin: f64,
+        extra: f64,
+        out: &mut Vec<u32>,
         scan: Scan,
-    ) -> bool {
+    ) {
         let (dims, axes, lo) = (self.grid_dims, self.grid_axes, self.grid_origin);
-        let (x, x0, sh) = (p.x[i], p.x_at_build[i], p.shift[i]);
+        let (x0, sh) = (p.x_at_build[i], p.shift[i]);
         let bi = [x0[0] + sh[0], x0[1] + sh[1], x0[2] + sh[2]];
-        let di = [x[0] - x0[0], x[1] - x0[1], x[2] - x0[2]];
-        let di = (di[0] * di[0] + di[1] * di[1] + di[2] * di[2]).sqrt();
-        // the candidates' extra reach over `R_i + R_j` at the build, with a margin against
-        // rounding (a NaN displacement searches nothing and is reported below)
-        let extra = (di + di.max(half_skin)) * (1.0 + 1e-9) + 1e-300;
-        if !extra.is_finite() {
-            return true;
-        }
+        // (a margin against rounding)
+        let extra = extra * (1.0 + 1e-9) + 1e-300;
         let (idi, ri, fi) = (p.id[i], p.radius[i], p.frozen[i]);
         let reach = ri + r_max + extra;
         let inv = 1.0 / self.cell_size;
@@ -313,6 +307,21 @@ impl NeighborList {
         );
         let higher = &self.partner_id[ps..pe];
         let lower = &self.lower_id[fs - ps..fe - pe];
+        let keep = |k: u32, out: &mut Vec<u32>| {
+            let j = self.cell_slots[k as usize];
+            let idj = p.id[j as usize];
+            if idj == idi || (fi && p.frozen[j as usize]) {
+                return;
+            }
+            let listed = if idj > idi {
+                higher.contains(&idj)
+            } else {
+                lower.contains(&idj)
+            };
+            if !listed {
+                out.push(j);
+            }
+        };
         let b = &self.binned;
         let mut hits = [0u32; 256];
         for z in z0c..=z1c {
@@ -332,68 +341,34 @@ impl NeighborList {
                         scan_avx2(bi, ri, extra, b, s0, s1, &mut hits, 0)
                     },
                     _ => {
-                        // (scalar, or a run too long for the buffer: every slot of the
-                        // run is a candidate, in pieces)
-                        let mut k = s0;
-                        let mut gained = false;
-                        while k < s1 {
-                            let m = (s1 - k).min(hits.len());
-                            for (h, kk) in hits.iter_mut().zip(k..k + m) {
-                                *h = kk as u32;
+                        // (scalar, or a run too long for the buffer: the same test)
+                        for k in s0..s1 {
+                            let (dx, dy, dz) = (bi[0] - b.x[k], bi[1] - b.y[k], bi[2] - b.z[k]);
+                            let cut = (ri + b.r[k]) + extra;
+                            if dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN {
+                                keep(k as u32, out);
                             }
-                            gained |=
-                                self.any_missing(p, i, idi, ri, fi, &hits[..m], higher, lower);
-                            k += m;
-                        }
-                        if gained {
-                            return true;
                         }
                         continue;
                     }
                 };
-                if self.any_missing(p, i, idi, ri, fi, &hits[..n], higher, lower) {
-                    return true;
+                for &k in &hits[..n] {
+                    keep(k, out);
                 }
             }
         }
-        false
     }
 
-    /// Whether a binned slot of `cands` touches local `i` now and is not in its row.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn any_missing(
-        &self,
-        p: &Particles,
-        i: usize,
-        idi: u64,
-        ri: f64,
-        fi: bool,
-        cands: &[u32],
-        higher: &[u64],
-        lower: &[u64],
-    ) -> bool {
-        for &k in cands {
-            let j = self.cell_slots[k as usize] as usize;
-            let idj = p.id[j];
-            if idj == idi || (fi && p.frozen[j]) {
-                continue;
-            }
+    /// Whether local `i` touches one of `slots` now, by the pair kernel's test
+    /// (`|d|^2 < (R_i + R_j)^2` on the canonical separation; a NaN distance counts).
+    pub fn touches_any(&self, p: &Particles, i: usize, slots: &[u32]) -> bool {
+        let ri = p.radius[i];
+        slots.iter().any(|&j| {
+            let j = j as usize;
             let d = separation(p, i, j);
             let r = ri + p.radius[j];
-            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= r * r {
-                continue;
-            }
-            let listed = if idj > idi {
-                higher.contains(&idj)
-            } else {
-                lower.contains(&idj)
-            };
-            if !listed {
-                return true;
-            }
-        }
-        false
+            !(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= r * r)
+        })
     }
 
     /// Keeps the current pairs as the "previous build" from which the next build takes

@@ -579,8 +579,11 @@ impl Simulation {
             let n = self.particles.n_local;
             let (p, nl) = (&self.particles, &self.neighbor);
             let comm = self.decomp.as_ref().map(|d| &*d.comm);
-            let (r_max, half) = (self.r_max, 0.5 * self.config.skin);
-            let gained = |i: usize| nl.gained_contact(p, i, r_max, half);
+            let r_max = self.r_max;
+            let search = |i: usize, reach: f64, out: &mut Vec<u32>| {
+                nl.unlisted_near(p, i, r_max, reach, out)
+            };
+            let touches = |i: usize, slots: &[u32]| nl.touches_any(p, i, slots);
             let chunk_moved = &self.chunk_f64[..n.div_ceil(CHUNK)];
             want = !self.skin_check.lists_hold(
                 &p.x[..n],
@@ -589,7 +592,8 @@ impl Simulation {
                 moved,
                 self.config.skin,
                 comm,
-                &gained,
+                &search,
+                &touches,
             );
             t1 = self.timers.lap(Phase::Neighbor, t1);
             self.take_comm_time(Phase::Neighbor);
@@ -847,6 +851,7 @@ impl Simulation {
             .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
+        self.skin_check.at_build(n);
         self.find_near_walls();
         self.refresh_kick();
     }
@@ -926,6 +931,7 @@ impl Simulation {
             d.update_ghosts(p);
         }
         p.update_ghosts();
+        self.skin_check.at_build(n);
         self.find_near_walls();
         self.refresh_kick();
     }

@@ -68,29 +68,74 @@ fn below(a: f64, b: f64) -> bool {
     a < b
 }
 
-/// The counters of [`NeighborCheck::Relative`]'s checks.
+/// [`NeighborCheck::Relative`]'s checks: the candidates of the movers found so far since
+/// the build, and the counters.
 #[derive(Debug, Default)]
 pub struct SkinCheck {
+    /// Per chunk of locals (chunks of [`crate::neighbor::CHUNK`]).
+    caches: Vec<MoverCache>,
+    /// The most candidates a chunk has held, for which every chunk keeps room.
+    most: usize,
     /// Checks made.
     pub checks: u64,
     /// Checks that kept the lists (builds saved against the LAMMPS rule).
     pub kept: u64,
     /// Checks that failed because some particle had moved [`FAR_SKINS`] skins.
     pub failed_far: u64,
-    /// Movers searched for missed contacts.
+    /// Movers tested for missed contacts (a mover at every check).
+    pub tested: u64,
+    /// Movers searched for their unlisted candidates (a mover once per build).
     pub searched: u64,
     /// Seconds spent in the checks.
     pub seconds: f64,
 }
 
+/// The movers' unlisted candidates of one chunk of locals.
+#[derive(Debug, Default)]
+struct MoverCache {
+    /// Per local of the chunk, where its candidates are in `slots` (`NOT_YET` before it
+    /// was searched).
+    index: Vec<(u32, u32)>,
+    slots: Vec<u32>,
+}
+
+const NOT_YET: (u32, u32) = (u32::MAX, 0);
+
+/// The sum of two displacements below the cap, which the candidates of a mover cover.
+fn candidate_reach(skin: f64) -> f64 {
+    2.0 * FAR_SKINS * skin
+}
+
 impl SkinCheck {
+    /// Forgets the movers' candidates, at a build of `n_local` locals.
+    pub fn at_build(&mut self, n_local: usize) {
+        let chunks = n_local.div_ceil(crate::neighbor::CHUNK);
+        if self.caches.len() < chunks {
+            self.caches.resize_with(chunks, MoverCache::default);
+        }
+        // (room for the most any chunk has held and a quarter more, rounded up to a power
+        // of two, so that a chunk reaching a new most of its own does not allocate in the
+        // step loop, nor every chunk at each new most)
+        self.most = self.caches.iter().map(|m| m.slots.len()).fold(self.most, usize::max);
+        let room = (self.most + self.most / 4).next_power_of_two();
+        for (c, m) in self.caches[..chunks].iter_mut().enumerate() {
+            m.slots.clear();
+            m.slots.reserve(room);
+            m.index.clear();
+            m.index.resize(crate::neighbor::chunk(c, n_local).len(), NOT_YET);
+        }
+    }
+
     /// Whether the lists of the last build still hold every contact, for the locals'
     /// positions `x` (`x_build` at the build), the largest squared displacement of each
     /// chunk of them `chunk_moved` (chunks of [`crate::neighbor::CHUNK`]) and of all
-    /// particles `moved` (over all processes), and a `skin`. `gained(i)` must tell whether
-    /// local `i` touches a particle now that its row does not hold; it is asked of the
-    /// movers. With several processes every one must call this; all get the same answer,
-    /// the one a single process gets.
+    /// particles `moved` (over all processes), and a `skin`. A mover (a local that moved
+    /// half the skin or more) is searched once per build: `search(i, reach, out)` must
+    /// append the slots within `R_i + R_j + reach` of local `i` at the build that its row
+    /// does not hold ([`crate::neighbor::NeighborList::unlisted_near`]), and
+    /// `touches(i, slots)` tell whether `i` touches one of them now
+    /// ([`crate::neighbor::NeighborList::touches_any`]). With several processes every one
+    /// must call this; all get the same answer, the one a single process gets.
     #[allow(clippy::too_many_arguments)]
     pub fn lists_hold(
         &mut self,
@@ -100,7 +145,8 @@ impl SkinCheck {
         moved: f64,
         skin: f64,
         comm: Option<&dyn Comm>,
-        gained: &(dyn Fn(usize) -> bool + Sync),
+        search: &(dyn Fn(usize, f64, &mut Vec<u32>) + Sync),
+        touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
     ) -> bool {
         let t0 = std::time::Instant::now();
         let s = skin * MARGIN;
@@ -108,8 +154,28 @@ impl SkinCheck {
             self.failed_far += 1;
             false
         } else {
-            let (hold, searched) = movers_hold(x, x_build, chunk_moved, 0.25 * s * s, gained);
-            self.searched += searched;
+            assert!(
+                self.caches.iter().map(|c| c.index.len()).sum::<usize>() >= x.len(),
+                "at_build not called"
+            );
+            let counts = MoverCounts {
+                tested: AtomicU64::new(0),
+                searched: AtomicU64::new(0),
+            };
+            let reach = candidate_reach(skin);
+            let chunks = x.len().div_ceil(crate::neighbor::CHUNK);
+            let hold = movers_hold(
+                x,
+                x_build,
+                chunk_moved,
+                0.25 * s * s,
+                &mut self.caches[..chunks],
+                &counts,
+                &|i, out| search(i, reach, out),
+                touches,
+            );
+            self.tested += counts.tested.into_inner();
+            self.searched += counts.searched.into_inner();
             match comm {
                 Some(comm) => !comm.any(!hold),
                 None => hold,
@@ -122,58 +188,85 @@ impl SkinCheck {
     }
 }
 
-/// Whether no local that moved `half_sq.sqrt()` or more gained a contact, searched in
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+
+struct MoverCounts {
+    tested: AtomicU64,
+    searched: AtomicU64,
+}
+
+/// Whether no local that moved `half_sq.sqrt()` or more touches an unlisted candidate, in
 /// parallel over the chunks that have one (the answer does not depend on which is found
-/// first); and how many were searched.
+/// first).
+#[allow(clippy::too_many_arguments)]
 fn movers_hold(
     x: &[Vec3],
     x_build: &[Vec3],
     chunk_moved: &[f64],
     half_sq: f64,
-    gained: &(dyn Fn(usize) -> bool + Sync),
-) -> (bool, u64) {
-    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+    caches: &mut [MoverCache],
+    counts: &MoverCounts,
+    search: &(dyn Fn(usize, &mut Vec<u32>) + Sync),
+    touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
+) -> bool {
     let n = x.len();
     let missed = AtomicBool::new(false);
-    let searched = AtomicU64::new(0);
-    crate::awake::for_each_index(n.div_ceil(crate::neighbor::CHUNK), |c| {
+    crate::awake::for_each_mut(caches, |c, cache| {
         if below(chunk_moved[c], half_sq) || missed.load(Relaxed) {
             return;
         }
-        let mut count = 0;
-        for i in crate::neighbor::chunk(c, n) {
+        let (mut tested, mut searched) = (0, 0);
+        let range = crate::neighbor::chunk(c, n);
+        let first = range.start;
+        for i in range {
             let (xi, x0) = (x[i], x_build[i]);
             let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
-            if below(d[0] * d[0] + d[1] * d[1] + d[2] * d[2], half_sq) {
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if below(d2, half_sq) {
                 continue;
             }
-            count += 1;
-            if gained(i) {
+            tested += 1;
+            let k = i - first;
+            if cache.index[k] == NOT_YET {
+                searched += 1;
+                let start = cache.slots.len();
+                // (room in large steps, should a chunk outgrow what at_build reserved)
+                if cache.slots.capacity() - start < 256 {
+                    cache.slots.reserve(start.max(1024));
+                }
+                search(i, &mut cache.slots);
+                cache.index[k] = (start as u32, cache.slots.len() as u32);
+            }
+            let (a, b) = cache.index[k];
+            if !d2.is_finite() || touches(i, &cache.slots[a as usize..b as usize]) {
                 missed.store(true, Relaxed);
                 break;
             }
         }
-        searched.fetch_add(count, Relaxed);
+        counts.tested.fetch_add(tested, Relaxed);
+        counts.searched.fetch_add(searched, Relaxed);
     });
-    (!missed.into_inner(), searched.into_inner())
+    !missed.into_inner()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Only the movers are asked, and one that gained a contact fails the check.
+    /// Only the movers are tested, each searched once per build, and one that touches a
+    /// candidate fails the check.
     #[test]
-    fn movers_are_searched() {
-        let n = 2 * crate::neighbor::CHUNK + 5;
+    fn movers_are_searched_once_and_tested() {
+        const C: usize = crate::neighbor::CHUNK;
+        let n = 2 * C + 5;
         let xb = vec![[0.0; 3]; n];
         let mut x = xb.clone();
-        let movers = [3, crate::neighbor::CHUNK + 1, n - 1];
+        let movers = [3, C + 1, n - 1];
         for &m in &movers {
             x[m][1] = 0.06;
         }
         let per_chunk = |x: &[Vec3]| -> Vec<f64> {
-            (0..n.div_ceil(crate::neighbor::CHUNK))
+            (0..n.div_ceil(C))
                 .map(|c| {
                     crate::neighbor::chunk(c, n)
                         .map(|i| x[i][1] * x[i][1])
@@ -183,34 +276,50 @@ mod tests {
         };
         let moved = per_chunk(&x);
         let asked = std::sync::Mutex::new(Vec::new());
-        let mut ck = SkinCheck::default();
-        let record = |i: usize| {
+        // every local's candidates: a made-up slot
+        let search = |i: usize, reach: f64, out: &mut Vec<u32>| {
+            assert_eq!(reach, 0.4);
             asked.lock().unwrap().push(i);
+            out.push(i as u32 + 1000);
+        };
+        let never = |i: usize, s: &[u32]| -> bool {
+            assert_eq!(s, [i as u32 + 1000]);
             false
         };
-        assert!(ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &record));
+        let mut ck = SkinCheck::default();
+        ck.at_build(n);
+        assert!(ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &never));
+        assert!(ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &never));
         let mut got = asked.lock().unwrap().clone();
         got.sort_unstable();
-        assert_eq!(got, movers);
-        assert_eq!(ck.searched, 3);
-        // the one in the middle chunk gained a contact
-        let fails = |i: usize| i == crate::neighbor::CHUNK + 1;
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &fails));
-        // below half a skin nobody is asked
+        assert_eq!(got, movers, "searched once each");
+        assert_eq!((ck.tested, ck.searched), (6, 3));
+        // the one in the middle chunk touches its candidate
+        let middle = |i: usize, _: &[u32]| i == C + 1;
+        assert!(!ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &middle));
+        // below half a skin nobody is tested
         for &m in &movers {
             x[m][1] = 0.04;
         }
-        let none = |_: usize| -> bool { panic!("asked") };
-        assert!(ck.lists_hold(&x, &xb, &per_chunk(&x), 0.04 * 0.04, 0.1, None, &none));
-        // two skins: rebuild without asking
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.2 * 0.2, 0.1, None, &none));
+        let none = |_: usize, _: &[u32]| -> bool { panic!("tested") };
+        assert!(ck.lists_hold(&x, &xb, &per_chunk(&x), 0.04 * 0.04, 0.1, None, &search, &none));
+        // two skins: rebuild without testing
+        assert!(!ck.lists_hold(&x, &xb, &moved, 0.2 * 0.2, 0.1, None, &search, &none));
         assert_eq!(ck.failed_far, 1);
-        // a NaN displacement is a mover
+        // a NaN displacement fails
         x[7][0] = f64::NAN;
         let mut moved = per_chunk(&x);
         moved[0] = f64::NAN;
-        let nan = |i: usize| i == 7;
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.04 * 0.04, 0.1, None, &nan));
-        assert_eq!((ck.checks, ck.kept), (5, 2));
+        assert!(!ck.lists_hold(&x, &xb, &moved, 0.04 * 0.04, 0.1, None, &search, &never));
+        assert_eq!((ck.checks, ck.kept), (6, 3));
+        // a build forgets the candidates
+        asked.lock().unwrap().clear();
+        ck.at_build(n);
+        for &m in &movers {
+            x[m][1] = 0.06;
+        }
+        x[7][0] = 0.0;
+        assert!(ck.lists_hold(&x, &xb, &per_chunk(&x), 0.06 * 0.06, 0.1, None, &search, &never));
+        assert_eq!(asked.lock().unwrap().len(), 3);
     }
 }
