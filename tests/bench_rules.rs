@@ -69,6 +69,9 @@ fn both_rules_give_the_same_physics() {
             .unwrap(),
     );
     let causes: Vec<f64> = field(&relative, "failed checks: ")
+        .split("; ")
+        .next()
+        .unwrap()
         .split(", ")
         .map(number)
         .collect();

@@ -232,7 +232,14 @@ impl NeighborList {
     /// itself, or both frozen): the particles that can touch `i` before the next build
     /// without being listed, while the two displacements since the build sum below
     /// `extra` (the ghosts must reach that far, see `skin_check`).
-    pub fn unlisted_near(&self, p: &Particles, i: usize, r_max: f64, extra: f64, out: &mut Vec<u32>) {
+    pub fn unlisted_near(
+        &self,
+        p: &Particles,
+        i: usize,
+        r_max: f64,
+        extra: f64,
+        out: &mut Vec<u32>,
+    ) {
         #[cfg(target_arch = "x86_64")]
         match crate::simd::level() {
             // SAFETY: the CPU has the features (checked at run time).
@@ -367,7 +374,8 @@ impl NeighborList {
             let j = j as usize;
             let d = separation(p, i, j);
             let r = ri + p.radius[j];
-            !(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= r * r)
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            d2 < r * r || d2.is_nan()
         })
     }
 

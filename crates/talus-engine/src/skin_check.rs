@@ -113,16 +113,24 @@ impl SkinCheck {
         if self.caches.len() < chunks {
             self.caches.resize_with(chunks, MoverCache::default);
         }
-        // (room for the most any chunk has held and a quarter more, rounded up to a power
-        // of two, so that a chunk reaching a new most of its own does not allocate in the
-        // step loop, nor every chunk at each new most)
-        self.most = self.caches.iter().map(|m| m.slots.len()).fold(self.most, usize::max);
-        let room = (self.most + self.most / 4).next_power_of_two();
+        // (room for four candidates a local, or for twice the most any chunk has held,
+        // rounded up to a power of two: the most creeps up over a run, and a chunk
+        // reaching a new most of its own should not allocate in the step loop, nor every
+        // chunk at each new most)
+        self.most = self
+            .caches
+            .iter()
+            .map(|m| m.slots.len())
+            .fold(self.most, usize::max);
+        let room = (2 * self.most)
+            .next_power_of_two()
+            .max(4 * crate::neighbor::CHUNK);
         for (c, m) in self.caches[..chunks].iter_mut().enumerate() {
             m.slots.clear();
             m.slots.reserve(room);
             m.index.clear();
-            m.index.resize(crate::neighbor::chunk(c, n_local).len(), NOT_YET);
+            m.index
+                .resize(crate::neighbor::chunk(c, n_local).len(), NOT_YET);
         }
     }
 
@@ -302,7 +310,16 @@ mod tests {
             x[m][1] = 0.04;
         }
         let none = |_: usize, _: &[u32]| -> bool { panic!("tested") };
-        assert!(ck.lists_hold(&x, &xb, &per_chunk(&x), 0.04 * 0.04, 0.1, None, &search, &none));
+        assert!(ck.lists_hold(
+            &x,
+            &xb,
+            &per_chunk(&x),
+            0.04 * 0.04,
+            0.1,
+            None,
+            &search,
+            &none
+        ));
         // two skins: rebuild without testing
         assert!(!ck.lists_hold(&x, &xb, &moved, 0.2 * 0.2, 0.1, None, &search, &none));
         assert_eq!(ck.failed_far, 1);
@@ -319,7 +336,16 @@ mod tests {
             x[m][1] = 0.06;
         }
         x[7][0] = 0.0;
-        assert!(ck.lists_hold(&x, &xb, &per_chunk(&x), 0.06 * 0.06, 0.1, None, &search, &never));
+        assert!(ck.lists_hold(
+            &x,
+            &xb,
+            &per_chunk(&x),
+            0.06 * 0.06,
+            0.1,
+            None,
+            &search,
+            &never
+        ));
         assert_eq!(asked.lock().unwrap().len(), 3);
     }
 }
