@@ -8,16 +8,20 @@
 //!
 //! * [`NeighborCheck::Lammps`] rebuilds as soon as any particle has moved more than `s / 2`
 //!   (LAMMPS `neigh_modify check yes`).
-//! * [`NeighborCheck::Relative`] rebuilds when a contact is missing from the lists. The
-//!   particles that moved `s / 2` or more since the build (the movers, a few percent of a
-//!   flowing heap) are searched for a particle they touch now that their row does not hold
-//!   ([`crate::neighbor::NeighborList::gained_contact`]); every pair of two others is in
-//!   the lists or apart, as above. The lists are also rebuilt once some particle has moved
-//!   [`FAR_SKINS`] skins, which bounds how far the searches reach and how far beyond the
-//!   box and a process's slab the ghosts must go ([`ghost_halo`]) for every particle that
-//!   may touch a local to be seen. A stream of particles moving alike, or a heap's flowing
-//!   layer sheared by less than a skin between neighbours, then keeps its lists until
-//!   a contact is actually missed.
+//! * [`NeighborCheck::Relative`] rebuilds when a contact is missing from the lists. Only
+//!   the particles that moved `s / 2` or more since the build (the movers, a few percent
+//!   of a flowing heap) can have one: every pair of two others is in the lists or apart,
+//!   as above. The lists are also rebuilt once some particle has moved [`FAR_SKINS`]
+//!   skins, so that every pair that can touch before the next build was within
+//!   `R_i + R_j + 2 FAR_SKINS s` at the build. The first time a particle is a mover since
+//!   the build, the slots within that reach of it then and not in its row are collected
+//!   ([`crate::neighbor::NeighborList::unlisted_near`], on the grid of the build); at
+//!   every check each mover is tested against its collected slots at the positions now,
+//!   by the pair kernel's contact test ([`crate::neighbor::NeighborList::touches_any`]).
+//!   The ghosts reach as far beyond the box's periodic faces and a process's slab
+//!   ([`ghost_halo`]), so that each process sees every particle that can touch its locals.
+//!   A stream of particles moving alike, or a heap's flowing layer sheared by less than a
+//!   skin between neighbours, then keeps its lists until a contact is actually missed.
 //!
 //! Both rules hold every contact, so forces do not depend on the rule; positions are
 //! wrapped into a periodic box and particles inserted, deleted or sorted at builds only,
