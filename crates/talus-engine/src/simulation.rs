@@ -858,8 +858,9 @@ impl Simulation {
 
     /// The near list of the walls (`near_walls`) from the positions at the build: every
     /// local within its radius and two skins of a wall (or at a NaN distance; frozen ones
-    /// too, skipped while frozen). Under either rebuild rule every displacement stays below one skin until
-    /// the next build, so the others cannot touch a wall before it.
+    /// too, skipped while frozen). Under either rebuild rule every displacement stays below
+    /// two skins ([`FAR_SKINS`]) until the next build, so the others cannot touch a wall
+    /// before it.
     fn find_near_walls(&mut self) {
         let p = &self.particles;
         let n = p.n_local;
