@@ -90,6 +90,8 @@ struct Posted {
     left: AtomicU64,
     /// Indices done.
     done: AtomicUsize,
+    /// The longest run a taker takes at once.
+    max_run: u64,
     /// The first panic of a call of `f`, re-raised by the poster once all are done.
     panic: Mutex<Option<Box<dyn Any + Send>>>,
 }
@@ -105,7 +107,7 @@ impl Posted {
             if f >= b {
                 return None;
             }
-            let k = ((b - f) / (2 * threads)).max(1);
+            let k = ((b - f) / (2 * threads)).clamp(1, self.max_run);
             let (new, r) = if front {
                 (cur + k, f..f + k)
             } else {
@@ -173,6 +175,12 @@ fn help_posted() -> bool {
 /// Which thread runs an index never changes a result. A panic of `f` is raised here once
 /// every index is done.
 pub fn for_each_index<F: Fn(usize) + Sync>(n: usize, f: F) {
+    for_each_index_runs(n, u64::MAX, f)
+}
+
+/// [`for_each_index`] with runs of at most `max_run` indices (1: every index taken alone,
+/// for loops whose work gathers in a few indices).
+pub(crate) fn for_each_index_runs<F: Fn(usize) + Sync>(n: usize, max_run: u64, f: F) {
     use rayon::prelude::*;
     if POLLERS.load(Ordering::Acquire) == 0 || n < 2 || n > u32::MAX as usize {
         (0..n).into_par_iter().for_each(&f);
@@ -187,6 +195,7 @@ pub fn for_each_index<F: Fn(usize) + Sync>(n: usize, f: F) {
         f: dynf,
         left: AtomicU64::new((n as u64) << 32),
         done: AtomicUsize::new(0),
+        max_run: max_run.max(1),
         panic: Mutex::new(None),
     };
     let p = &posted as *const Posted as *mut Posted;
@@ -226,6 +235,14 @@ pub(crate) fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T]
     let shared = crate::shared::SharedMut::new(items);
     // SAFETY: every index is taken once.
     for_each_index(n, |i| f(i, unsafe { shared.get_mut(i) }));
+}
+
+/// [`for_each_mut`] with every item taken alone (see [`for_each_index_runs`]).
+pub(crate) fn for_each_mut_single<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F) {
+    let n = items.len();
+    let shared = crate::shared::SharedMut::new(items);
+    // SAFETY: every index is taken once.
+    for_each_index_runs(n, 1, |i| f(i, unsafe { shared.get_mut(i) }));
 }
 
 /// `out[i] = f(i)` for every `i < n`, in parallel as [`for_each_index`] (`out` is resized

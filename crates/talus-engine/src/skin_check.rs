@@ -223,7 +223,8 @@ fn movers_hold(
 ) -> bool {
     let n = x.len();
     let missed = AtomicBool::new(false);
-    crate::awake::for_each_mut(caches, |c, cache| {
+    // (chunk by chunk: the movers gather where the heap is fed and flows)
+    crate::awake::for_each_mut_single(caches, |c, cache| {
         if below(chunk_moved[c], half_sq) || missed.load(Relaxed) {
             return;
         }
