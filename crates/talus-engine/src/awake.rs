@@ -324,14 +324,19 @@ mod tests {
                 for awake in [false, true] {
                     let _k = awake.then(KeepAwake::new);
                     for n in [0usize, 1, 2, 3, 7, 100, 5000] {
-                        let seen: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
-                        for_each_index(n, |i| {
-                            seen[i].fetch_add(1, Ordering::Relaxed);
-                        });
-                        assert!(
-                            seen.iter().all(|c| c.load(Ordering::Relaxed) == 1),
-                            "n = {n}"
-                        );
+                        for runs in [u64::MAX, 1, 3] {
+                            let seen: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+                            for_each_index_runs(n, runs, |i| {
+                                seen[i].fetch_add(1, Ordering::Relaxed);
+                            });
+                            assert!(
+                                seen.iter().all(|c| c.load(Ordering::Relaxed) == 1),
+                                "n = {n}, runs of {runs}"
+                            );
+                        }
+                        let mut items = vec![0u32; n];
+                        for_each_mut_single(&mut items, |i, x| *x += i as u32 + 1);
+                        assert!(items.iter().enumerate().all(|(i, &x)| x == i as u32 + 1));
                     }
                     let seen: Vec<AtomicU32> = (0..300).map(|_| AtomicU32::new(0)).collect();
                     for_each_index(30, |i| {
