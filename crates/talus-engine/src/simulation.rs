@@ -212,7 +212,11 @@ pub struct Simulation {
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
     /// Per chunk: the largest displacement of an integration.
-    chunk_f64: Vec<f64>,
+    /// Per chunk of locals at the last initial integration: the largest squared
+    /// displacement since the build and the number of movers (`skin_check`).
+    chunk_moved: Vec<(f64, u32)>,
+    /// The movers of each chunk (indices within the chunk), from the chunk's first slot.
+    movers: Vec<u32>,
     /// Per chunk: what the end of the force computation found (see [`ChunkEnd`]).
     chunk_ends: Vec<ChunkEnd>,
     /// The locals that may touch a wall before the next build (slots, increasing):
@@ -272,7 +276,8 @@ impl Simulation {
             scratch: PermuteScratch::default(),
             keep: Vec::new(),
             chunk_stats: Vec::new(),
-            chunk_f64: Vec::new(),
+            chunk_moved: Vec::new(),
+            movers: Vec::new(),
             chunk_ends: Vec::new(),
             near_walls: Vec::new(),
             near_walls_for: Vec::new(),
@@ -584,10 +589,11 @@ impl Simulation {
                 nl.unlisted_near(p, i, r_max, reach, out)
             };
             let touches = |i: usize, slots: &[u32]| nl.touches_any(p, i, slots);
-            let chunk_moved = &self.chunk_f64[..n.div_ceil(CHUNK)];
+            let chunk_moved = &self.chunk_moved[..n.div_ceil(CHUNK)];
             want = !self.skin_check.lists_hold(
                 &p.x[..n],
                 &p.x_at_build[..n],
+                &self.movers[..n],
                 chunk_moved,
                 moved,
                 self.config.skin,
@@ -715,14 +721,18 @@ impl Simulation {
             SharedMut::new(&mut p.omega[..n]),
         );
         let nchunks = n.div_ceil(CHUNK);
-        crate::awake::map_into(nchunks, &mut self.chunk_f64, 0.0, |c| {
+        crate::shared::resize_roomy(&mut self.movers, n, 0);
+        let movers = SharedMut::new(&mut self.movers[..n]);
+        let half_sq = crate::skin_check::mover_threshold_sq(self.config.skin);
+        crate::awake::map_into(nchunks, &mut self.chunk_moved, (0.0, 0), |c| {
             let r = chunk(c, n);
             // SAFETY: chunk c's own particles.
-            let (x, v, w) = unsafe {
+            let (x, v, w, m) = unsafe {
                 (
                     xs.range(r.start, r.end),
                     vs.range(r.start, r.end),
                     ws.range(r.start, r.end),
+                    movers.range(r.start, r.end),
                 )
             };
             initial_integrate_chunk(
@@ -735,11 +745,13 @@ impl Simulation {
                 x,
                 v,
                 w,
+                half_sq,
+                m,
             )
         });
-        self.chunk_f64[..nchunks]
+        self.chunk_moved[..nchunks]
             .iter()
-            .copied()
+            .map(|m| m.0)
             .fold(0.0, f64::max)
     }
 
@@ -1249,13 +1261,18 @@ fn initial_integrate_chunk(
     x: &mut [Vec3],
     v: &mut [Vec3],
     w: &mut [Vec3],
-) -> f64 {
+    half_sq: f64,
+    movers: &mut [u32],
+) -> (f64, u32) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe { initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w) };
+        return unsafe {
+            initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w, half_sq, movers)
+        };
     }
     let mut moved: f64 = 0.0;
+    let mut count = 0;
     for k in 0..x.len() {
         if frozen[k] {
             continue;
@@ -1269,9 +1286,13 @@ fn initial_integrate_chunk(
             w[k][a] += dtirotate * t[k][a];
         }
         let d = [x[k][0] - xb[k][0], x[k][1] - xb[k][1], x[k][2] - xb[k][2]];
-        moved = moved.max(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        moved = moved.max(d2);
+        // (every index written, kept by the count: a NaN displacement is a mover)
+        movers[count] = k as u32;
+        count += !(d2 < half_sq) as usize;
     }
-    moved
+    (moved, count as u32)
 }
 
 /// [`initial_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
@@ -1292,7 +1313,9 @@ unsafe fn initial_integrate_avx2(
     x: &mut [Vec3],
     v: &mut [Vec3],
     w: &mut [Vec3],
-) -> f64 {
+    half_sq: f64,
+    movers: &mut [u32],
+) -> (f64, u32) {
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
     let n = x.len();
@@ -1307,6 +1330,8 @@ unsafe fn initial_integrate_avx2(
     );
     let dtv = _mm256_set1_pd(dt);
     let mut moved: f64 = 0.0;
+    let movers = &mut movers[..n];
+    let mut count = 0;
     for k in 0..n {
         if frozen[k] {
             continue;
@@ -1334,9 +1359,13 @@ unsafe fn initial_integrate_avx2(
             _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
             _mm256_extractf128_pd::<1>(dd),
         );
-        moved = moved.max(_mm_cvtsd_f64(s));
+        let d2 = _mm_cvtsd_f64(s);
+        moved = moved.max(d2);
+        // (every index written, kept by the count: a NaN displacement is a mover)
+        movers[count] = k as u32;
+        count += !(d2 < half_sq) as usize;
     }
-    moved
+    (moved, count as u32)
 }
 
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle

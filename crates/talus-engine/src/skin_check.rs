@@ -66,6 +66,13 @@ pub fn ghost_halo(r_max: f64, skin: f64, check: NeighborCheck) -> f64 {
     }
 }
 
+/// The squared displacement from which a particle is a mover, for skin `skin`: half the
+/// skin, less a margin against rounding.
+pub fn mover_threshold_sq(skin: f64) -> f64 {
+    let s = skin * MARGIN;
+    0.25 * s * s
+}
+
 /// `a < b`, false when either is NaN (a NaN displacement rebuilds).
 #[inline(always)]
 fn below(a: f64, b: f64) -> bool {
@@ -139,10 +146,12 @@ impl SkinCheck {
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
-    /// positions `x` (`x_build` at the build), the largest squared displacement of each
-    /// chunk of them `chunk_moved` (chunks of [`crate::neighbor::CHUNK`]) and of all
-    /// particles `moved` (over all processes), and a `skin`. A mover (a local that moved
-    /// half the skin or more) is searched once per build: `search(i, reach, out)` must
+    /// positions `x` (`x_build` at the build), their movers (the locals that moved by
+    /// [`mover_threshold_sq`] or more, or by NaN) listed chunk by chunk in `movers`
+    /// (chunks of [`crate::neighbor::CHUNK`]: chunk `c`'s `chunk_moved[c].1` movers, as
+    /// indices within the chunk, from `movers[c * CHUNK]` on), the largest squared
+    /// displacement of all particles `moved` (over all processes), and a `skin`. A mover
+    /// is searched once per build: `search(i, reach, out)` must
     /// append the slots within `R_i + R_j + reach` of local `i` at the build that its row
     /// does not hold ([`crate::neighbor::NeighborList::unlisted_near`]), and
     /// `touches(i, slots)` tell whether `i` touches one of them now
@@ -153,7 +162,8 @@ impl SkinCheck {
         &mut self,
         x: &[Vec3],
         x_build: &[Vec3],
-        chunk_moved: &[f64],
+        movers: &[u32],
+        chunk_moved: &[(f64, u32)],
         moved: f64,
         skin: f64,
         comm: Option<&dyn Comm>,
@@ -179,8 +189,8 @@ impl SkinCheck {
             let hold = movers_hold(
                 x,
                 x_build,
+                movers,
                 chunk_moved,
-                0.25 * s * s,
                 &mut self.caches[..chunks],
                 &counts,
                 &|i, out| search(i, reach, out),
@@ -207,39 +217,34 @@ struct MoverCounts {
     searched: AtomicU64,
 }
 
-/// Whether no local that moved `half_sq.sqrt()` or more touches an unlisted candidate, in
-/// parallel over the chunks that have one (the answer does not depend on which is found
-/// first).
+/// Whether no mover touches an unlisted candidate, in parallel over the chunks that have
+/// one (the answer does not depend on which is found first).
 #[allow(clippy::too_many_arguments)]
 fn movers_hold(
     x: &[Vec3],
     x_build: &[Vec3],
-    chunk_moved: &[f64],
-    half_sq: f64,
+    movers: &[u32],
+    chunk_moved: &[(f64, u32)],
     caches: &mut [MoverCache],
     counts: &MoverCounts,
     search: &(dyn Fn(usize, &mut Vec<u32>) + Sync),
     touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
 ) -> bool {
-    let n = x.len();
     let missed = AtomicBool::new(false);
     // (chunk by chunk: the movers gather where the heap is fed and flows)
     crate::awake::for_each_mut_single(caches, |c, cache| {
-        if below(chunk_moved[c], half_sq) || missed.load(Relaxed) {
+        let count = chunk_moved[c].1 as usize;
+        if count == 0 || missed.load(Relaxed) {
             return;
         }
         let (mut tested, mut searched) = (0, 0);
-        let range = crate::neighbor::chunk(c, n);
-        let first = range.start;
-        for i in range {
+        let first = c * crate::neighbor::CHUNK;
+        for &k in &movers[first..first + count] {
+            let (k, i) = (k as usize, first + k as usize);
             let (xi, x0) = (x[i], x_build[i]);
             let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            if below(d2, half_sq) {
-                continue;
-            }
             tested += 1;
-            let k = i - first;
             if cache.index[k] == NOT_YET {
                 searched += 1;
                 let start = cache.slots.len();
@@ -266,11 +271,35 @@ fn movers_hold(
 mod tests {
     use super::*;
 
+    const C: usize = crate::neighbor::CHUNK;
+
+    /// The movers and per-chunk figures the integration would give for displacements
+    /// along y of `x` from the origin (skin 0.1).
+    fn movers_of(x: &[Vec3]) -> (Vec<u32>, Vec<(f64, u32)>) {
+        let n = x.len();
+        let mut movers = vec![0u32; n];
+        let chunks = (0..n.div_ceil(C))
+            .map(|c| {
+                let mut count = 0;
+                let mut most = 0.0f64;
+                for i in crate::neighbor::chunk(c, n) {
+                    let d2 = x[i][0] * x[i][0] + x[i][1] * x[i][1];
+                    most = most.max(d2);
+                    if !(d2 < mover_threshold_sq(0.1)) {
+                        movers[c * C + count] = (i - c * C) as u32;
+                        count += 1;
+                    }
+                }
+                (most, count as u32)
+            })
+            .collect();
+        (movers, chunks)
+    }
+
     /// Only the movers are tested, each searched once per build, and one that touches a
     /// candidate fails the check.
     #[test]
     fn movers_are_searched_once_and_tested() {
-        const C: usize = crate::neighbor::CHUNK;
         let n = 2 * C + 5;
         let xb = vec![[0.0; 3]; n];
         let mut x = xb.clone();
@@ -278,16 +307,7 @@ mod tests {
         for &m in &movers {
             x[m][1] = 0.06;
         }
-        let per_chunk = |x: &[Vec3]| -> Vec<f64> {
-            (0..n.div_ceil(C))
-                .map(|c| {
-                    crate::neighbor::chunk(c, n)
-                        .map(|i| x[i][1] * x[i][1])
-                        .fold(0.0, f64::max)
-                })
-                .collect()
-        };
-        let moved = per_chunk(&x);
+        let (list, chunks) = movers_of(&x);
         let asked = std::sync::Mutex::new(Vec::new());
         // every local's candidates: a made-up slot
         let search = |i: usize, reach: f64, out: &mut Vec<u32>| {
@@ -301,38 +321,43 @@ mod tests {
         };
         let mut ck = SkinCheck::default();
         ck.at_build(n);
-        assert!(ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &never));
-        assert!(ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &never));
+        let m2 = 0.06 * 0.06;
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
         let mut got = asked.lock().unwrap().clone();
         got.sort_unstable();
         assert_eq!(got, movers, "searched once each");
         assert_eq!((ck.tested, ck.searched), (6, 3));
         // the one in the middle chunk touches its candidate
         let middle = |i: usize, _: &[u32]| i == C + 1;
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.06 * 0.06, 0.1, None, &search, &middle));
+        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &middle));
         // below half a skin nobody is tested
         for &m in &movers {
             x[m][1] = 0.04;
         }
+        let (list, chunks) = movers_of(&x);
+        assert!(chunks.iter().all(|c| c.1 == 0));
         let none = |_: usize, _: &[u32]| -> bool { panic!("tested") };
-        assert!(ck.lists_hold(
+        let m2 = 0.04 * 0.04;
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &none));
+        // two skins: rebuild without testing
+        assert!(!ck.lists_hold(
             &x,
             &xb,
-            &per_chunk(&x),
-            0.04 * 0.04,
+            &list,
+            &chunks,
+            0.2 * 0.2,
             0.1,
             None,
             &search,
             &none
         ));
-        // two skins: rebuild without testing
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.2 * 0.2, 0.1, None, &search, &none));
         assert_eq!(ck.failed_far, 1);
         // a NaN displacement fails
         x[7][0] = f64::NAN;
-        let mut moved = per_chunk(&x);
-        moved[0] = f64::NAN;
-        assert!(!ck.lists_hold(&x, &xb, &moved, 0.04 * 0.04, 0.1, None, &search, &never));
+        let (list, chunks) = movers_of(&x);
+        assert_eq!(chunks[0].1, 1);
+        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
         assert_eq!((ck.checks, ck.kept), (6, 3));
         // a build forgets the candidates
         asked.lock().unwrap().clear();
@@ -341,10 +366,12 @@ mod tests {
             x[m][1] = 0.06;
         }
         x[7][0] = 0.0;
+        let (list, chunks) = movers_of(&x);
         assert!(ck.lists_hold(
             &x,
             &xb,
-            &per_chunk(&x),
+            &list,
+            &chunks,
             0.06 * 0.06,
             0.1,
             None,
