@@ -1290,7 +1290,7 @@ fn initial_integrate_chunk(
         moved = moved.max(d2);
         // (every index written, kept by the count: a NaN displacement is a mover)
         movers[count] = k as u32;
-        count += !(d2 < half_sq) as usize;
+        count += (d2 >= half_sq || d2.is_nan()) as usize;
     }
     (moved, count as u32)
 }
@@ -1363,7 +1363,7 @@ unsafe fn initial_integrate_avx2(
         moved = moved.max(d2);
         // (every index written, kept by the count: a NaN displacement is a mover)
         movers[count] = k as u32;
-        count += !(d2 < half_sq) as usize;
+        count += (d2 >= half_sq || d2.is_nan()) as usize;
     }
     (moved, count as u32)
 }

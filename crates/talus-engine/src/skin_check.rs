@@ -285,7 +285,7 @@ mod tests {
                 for i in crate::neighbor::chunk(c, n) {
                     let d2 = x[i][0] * x[i][0] + x[i][1] * x[i][1];
                     most = most.max(d2);
-                    if !(d2 < mover_threshold_sq(0.1)) {
+                    if d2 >= mover_threshold_sq(0.1) || d2.is_nan() {
                         movers[c * C + count] = (i - c * C) as u32;
                         count += 1;
                     }
