@@ -330,7 +330,8 @@ impl NeighborList {
             }
         };
         let b = &self.binned;
-        let mut hits = [0u32; 256];
+        // (runs of a few cells: longer ones take the scalar test below)
+        let mut hits = [0u32; 64];
         for z in z0c..=z1c {
             for y in y0c..=y1c {
                 let row = (z * dims[1] + y) * dims[0];
