@@ -205,6 +205,18 @@ pub fn separation(p: &Particles, i: usize, j: usize) -> Vec3 {
     ]
 }
 
+/// A method of [`NeighborList`] calling `unlisted_near_with` compiled for a vector level
+/// (the same results at every level).
+macro_rules! unlisted_near_for {
+    ($name:ident, $features:literal, $scan:expr) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        unsafe fn $name(&self, p: &Particles, i: usize, r: f64, extra: f64, out: &mut Vec<u32>) {
+            self.unlisted_near_with(p, i, r, extra, out, $scan)
+        }
+    };
+}
+
 impl NeighborList {
     /// An empty list with the given skin.
     pub fn new(skin: f64) -> Self {
@@ -254,31 +266,8 @@ impl NeighborList {
         self.unlisted_near_with(p, i, r_max, extra, out, Scan::Scalar)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512vl")]
-    unsafe fn unlisted_near_avx512(
-        &self,
-        p: &Particles,
-        i: usize,
-        r_max: f64,
-        extra: f64,
-        out: &mut Vec<u32>,
-    ) {
-        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Avx512)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn unlisted_near_avx2(
-        &self,
-        p: &Particles,
-        i: usize,
-        r_max: f64,
-        extra: f64,
-        out: &mut Vec<u32>,
-    ) {
-        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Avx2)
-    }
+    unlisted_near_for!(unlisted_near_avx512, "avx2,avx512f,avx512vl", Scan::Avx512);
+    unlisted_near_for!(unlisted_near_avx2, "avx2", Scan::Avx2);
 
     #[inline(always)]
     fn unlisted_near_with(
