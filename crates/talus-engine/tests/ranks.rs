@@ -81,3 +81,76 @@ fn a_state_saved_on_two_ranks_continues_on_one_or_three() {
         );
     }
 }
+
+/// Two spheres on either side of the cut between two ranks, 0.116 cm apart at the build
+/// (beyond the interaction range `2 R + skin` = 0.11 cm, so not listed): one at rest on the
+/// right, 0.115 cm from the cut, the other 0.001 cm left of it moving towards it at 100
+/// cm/s, so that they touch after it moved 1.6 skins. Only the moving one is searched by
+/// the relative rule, on its rank, where only a ghost exchanged beyond the interaction
+/// range shows it the other: 2 ranks must give the state of 1, and the resting one must
+/// have been pushed. Ballast spheres far away put the cut at x = 2: a frozen one there
+/// (away from the pair across the periodic y and z), 50 to its left and 49 to its right.
+#[test]
+fn a_contact_across_a_slab_cut_beyond_the_interaction_range_is_seen() {
+    use talus_engine::{ContactParams, ContactTable, Domain, ParticleInit};
+    const R: f64 = 0.05;
+    let run = |n: usize| {
+        on_ranks(n, move |comm| {
+            let domain = Domain {
+                lo: [0.0; 3],
+                hi: [4.0, 1.0, 1.0],
+                periodic: [false, true, true],
+                walls: vec![],
+                outflow: vec![],
+            };
+            let table = ContactTable::uniform(1, ContactParams::paper_cgs());
+            let mut cfg = SimConfig::new(domain, table, 1e-5, 0.01);
+            cfg.gravity = [0.0; 3];
+            let mass = ParticleInit::lammps_mass(R, 2.5);
+            let sphere = |id: u64, x: [f64; 3], vx: f64, frozen: bool| ParticleInit {
+                id,
+                kind: 0,
+                radius: R,
+                mass,
+                x,
+                v: [vx, 0.0, 0.0],
+                omega: [0.0; 3],
+                frozen,
+            };
+            let mut parts = vec![
+                sphere(1, [1.999, 0.25, 0.25], 100.0, false),
+                sphere(2, [2.115, 0.25, 0.25], 0.0, false),
+                sphere(3, [2.0, 0.75, 0.75], 0.0, true),
+            ];
+            for k in 0..99u64 {
+                let x = if k < 50 { 0.2 } else { 3.6 };
+                let (a, b) = (k % 50 / 7, k % 50 % 7);
+                let at = [
+                    x + 0.01 * (k % 3) as f64,
+                    0.07 + 0.14 * a as f64,
+                    0.07 + 0.14 * b as f64,
+                ];
+                parts.push(sphere(10 + k, at, 0.0, true));
+            }
+            let mut sim = Simulation::new_distributed(cfg, &parts, comm);
+            if let Some(d) = &sim.decomp {
+                if d.comm.size() == 2 {
+                    assert!((d.cuts[1] - 2.0).abs() < 1e-12, "cut at {}", d.cuts[1]);
+                }
+            }
+            sim.run(40);
+            let pushed = sim.particles.slot_of(2).map(|s| sim.particles.v[s][0]);
+            (sim.checksum(), pushed)
+        })
+    };
+    let one = run(1);
+    let pushed = one[0].1.expect("one rank holds all");
+    assert!(
+        pushed > 1.0,
+        "the resting sphere was not pushed: vx = {pushed}"
+    );
+    let two = run(2);
+    for (sum, _) in &two {
+        assert_eq!(*sum, one[0].0, "2 ranks against 1");
+    }
+}
