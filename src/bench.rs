@@ -128,9 +128,11 @@ pub struct BenchResult {
     /// their seconds.
     pub checks: (u64, u64, f64),
     /// Of the checks that failed, those on a particle having moved the largest
-    /// displacement allowed (`talus_engine::skin_check::FAR_SKINS` skins); the movers
-    /// tested for missed contacts in all checks, and those searched for their candidates.
-    pub check_fails: (u64, u64, u64),
+    /// displacement allowed (`talus_engine::skin_check::FAR_SKINS` skins).
+    pub failed_far: u64,
+    /// Movers tested for missed contacts in all checks, and those searched for their
+    /// candidates.
+    pub movers: (u64, u64),
     /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence).
     pub build_parts: [f64; 5],
     /// Pairs in the half list at the end.
@@ -201,8 +203,8 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
                 ck.seconds - checks0.2,
             )
         },
-        check_fails: (
-            sim.skin_check.failed_far - fails0.0,
+        failed_far: sim.skin_check.failed_far - fails0.0,
+        movers: (
             sim.skin_check.tested - fails0.1,
             sim.skin_check.searched - fails0.2,
         ),
@@ -258,11 +260,11 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     let _ = writeln!(
         s,
         "failed checks: {} on a particle moved {} skins, {} on a missed contact; movers tested: {:.0} a check, searched: {:.0} a build",
-        r.check_fails.0,
+        r.failed_far,
         talus_engine::skin_check::FAR_SKINS,
-        failed - r.check_fails.0,
-        r.check_fails.1 as f64 / r.checks.0.max(1) as f64,
-        r.check_fails.2 as f64 / r.builds.max(1) as f64
+        failed - r.failed_far,
+        r.movers.0 as f64 / r.checks.0.max(1) as f64,
+        r.movers.1 as f64 / r.builds.max(1) as f64
     );
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
         let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);

@@ -318,39 +318,26 @@ impl NeighborList {
                 out.push(j);
             }
         };
-        let b = &self.binned;
-        // (runs of a few cells: longer ones take the scalar test below)
-        let mut hits = [0u32; 64];
+        // (runs of a few cells, scanned in pieces that fit the buffer)
+        const PIECE: usize = 60;
+        let mut hits = [0u32; PIECE + 4];
         for z in z0c..=z1c {
             for y in y0c..=y1c {
                 let row = (z * dims[1] + y) * dims[0];
-                let s0 = self.cell_start[row + x0c] as usize;
-                let s1 = self.cell_start[row + x1c + 1] as usize;
-                let n = match scan {
+                let (mut s0, s1) = (
+                    self.cell_start[row + x0c] as usize,
+                    self.cell_start[row + x1c + 1] as usize,
+                );
+                while s0 < s1 {
+                    let e = (s0 + PIECE).min(s1);
                     // SAFETY: the features checked by the caller; `hits` has room for the
-                    // run and the spare entries of the compress-stores.
-                    #[cfg(target_arch = "x86_64")]
-                    Scan::Avx512 if s1 - s0 + 8 <= hits.len() => unsafe {
-                        scan_avx512(bi, ri, extra, b, s0, s1, &mut hits, 0)
-                    },
-                    #[cfg(target_arch = "x86_64")]
-                    Scan::Avx2 if s1 - s0 + 8 <= hits.len() => unsafe {
-                        scan_avx2(bi, ri, extra, b, s0, s1, &mut hits, 0)
-                    },
-                    _ => {
-                        // (scalar, or a run too long for the buffer: the same test)
-                        for k in s0..s1 {
-                            let (dx, dy, dz) = (bi[0] - b.x[k], bi[1] - b.y[k], bi[2] - b.z[k]);
-                            let cut = (ri + b.r[k]) + extra;
-                            if dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN {
-                                keep(k as u32, out);
-                            }
-                        }
-                        continue;
+                    // piece and the compress-stores' spare entries.
+                    let n =
+                        unsafe { scan_run(scan, bi, ri, extra, &self.binned, s0, e, &mut hits, 0) };
+                    for &k in &hits[..n] {
+                        keep(k, out);
                     }
-                };
-                for &k in &hits[..n] {
-                    keep(k, out);
+                    s0 = e;
                 }
             }
         }
@@ -951,31 +938,9 @@ fn full_rows_chunk(
                 if buf.hits.len() < hits + (s1 - s0) + 4 {
                     resize_roomy(&mut buf.hits, hits + (s1 - s0) + 64, 0);
                 }
-                #[cfg(target_arch = "x86_64")]
-                match scan {
-                    // SAFETY: the features checked by the caller; room for the hits
-                    // reserved above.
-                    Scan::Avx512 => {
-                        hits = unsafe { scan_avx512(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
-                        continue;
-                    }
-                    Scan::Avx2 => {
-                        hits = unsafe { scan_avx2(xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
-                        continue;
-                    }
-                    Scan::Scalar => {}
-                }
-                let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
-                for k in 0..bx.len() {
-                    // Shifted positions X = x + shift give |X_i - X_j|^2 with the same bits from
-                    // both sides (subtraction is antisymmetric), so rows stay symmetric; the
-                    // tiny margin keeps every pair the exact separation would accept.
-                    let (dx, dy, dz) = (xi[0] - bx[k], xi[1] - by[k], xi[2] - bz[k]);
-                    let cut = (ri + br[k]) + skin;
-                    let hit = dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN;
-                    buf.hits[hits] = (s0 + k) as u32;
-                    hits += hit as usize;
-                }
+                // SAFETY: the features checked by the caller; room for the hits reserved
+                // above.
+                hits = unsafe { scan_run(scan, xi, ri, skin, b, s0, s1, &mut buf.hits, hits) };
             }
         }
         // every hit is written at the end and kept or not by the length (no branch on
@@ -1005,6 +970,48 @@ fn full_rows_chunk(
 
 /// The squared cut-off's relative margin of the candidate test.
 const CUT_MARGIN: f64 = 1.0 + 1e-12;
+
+/// The candidate test over binned slots `s0..s1` at vector level `scan` (all levels give
+/// the same hits): the indices of the slots within `R_i + R_j + skin` of `xi` written from
+/// `hits[n]` on, in order. Returns the new hit count.
+///
+/// # Safety
+/// The CPU must have `scan`'s features; `hits` must have room for `n + (s1 - s0) + 4`
+/// entries; `s1 <= ` the number of binned slots.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn scan_run(
+    scan: Scan,
+    xi: Vec3,
+    ri: f64,
+    skin: f64,
+    b: &Binned,
+    s0: usize,
+    s1: usize,
+    hits: &mut [u32],
+    mut n: usize,
+) -> usize {
+    match scan {
+        #[cfg(target_arch = "x86_64")]
+        Scan::Avx512 => scan_avx512(xi, ri, skin, b, s0, s1, hits, n),
+        #[cfg(target_arch = "x86_64")]
+        Scan::Avx2 => scan_avx2(xi, ri, skin, b, s0, s1, hits, n),
+        _ => {
+            let (bx, by, bz, br) = (&b.x[s0..s1], &b.y[s0..s1], &b.z[s0..s1], &b.r[s0..s1]);
+            for k in 0..bx.len() {
+                // Shifted positions X = x + shift give |X_i - X_j|^2 with the same bits
+                // from both sides (subtraction is antisymmetric), so rows stay symmetric;
+                // the tiny margin keeps every pair the exact separation would accept.
+                let (dx, dy, dz) = (xi[0] - bx[k], xi[1] - by[k], xi[2] - bz[k]);
+                let cut = (ri + br[k]) + skin;
+                let hit = dx * dx + dy * dy + dz * dz < cut * cut * CUT_MARGIN;
+                hits[n] = (s0 + k) as u32;
+                n += hit as usize;
+            }
+            n
+        }
+    }
+}
 
 /// The candidate test of [`full_rows_chunk`] over binned slots `s0..s1`, four at a time
 /// in AVX2 lanes (the same operations, so the same bits), the indices of the hits

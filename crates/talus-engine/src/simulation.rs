@@ -349,19 +349,27 @@ impl Simulation {
         halo * 1.01
     }
 
-    /// Whether the relative rule decides: its searches need one periodic image of a
-    /// particle per face, so every periodic length must hold the ghosts' reach (else the
-    /// lists are rebuilt by LAMMPS' rule, which needs one interaction range).
-    fn relative_check_applies(&self) -> bool {
+    /// The rule that decides the rebuilds: the one configured, except that the relative
+    /// rule's searches need one periodic image of a particle per face, so every periodic
+    /// length must hold its ghosts' reach (else LAMMPS' rule, which needs one interaction
+    /// range, decides, and the ghosts reach that far).
+    fn rebuild_rule(&self) -> NeighborCheck {
         let dom = &self.config.domain;
-        let halo = self.halo();
-        self.config.neighbor_check == NeighborCheck::Relative
-            && (0..3).all(|a| !dom.periodic[a] || dom.hi[a] - dom.lo[a] >= halo)
+        let relative = ghost_halo(self.r_max, self.config.skin, NeighborCheck::Relative);
+        match self.config.neighbor_check {
+            NeighborCheck::Relative
+                if (0..3).all(|a| !dom.periodic[a] || dom.hi[a] - dom.lo[a] >= relative) =>
+            {
+                NeighborCheck::Relative
+            }
+            _ => NeighborCheck::Lammps,
+        }
     }
 
-    /// How far the ghosts reach ([`ghost_halo`]), with a margin against rounding.
+    /// How far the ghosts reach ([`ghost_halo`] of the [`Simulation::rebuild_rule`]), with a
+    /// margin against rounding.
     fn halo(&self) -> f64 {
-        ghost_halo(self.r_max, self.config.skin, self.config.neighbor_check) * (1.0 + 1e-9)
+        ghost_halo(self.r_max, self.config.skin, self.rebuild_rule()) * (1.0 + 1e-9)
     }
 
     /// Restores a simulation saved by [`Simulation::state`] over the processes of `comm`
@@ -575,7 +583,7 @@ impl Simulation {
         let mut want = moved > half_skin * half_skin;
         let mut t1 = t1;
         let mut ghosts_moved = false;
-        if want && moved.is_finite() && self.relative_check_applies() {
+        if want && moved.is_finite() && self.rebuild_rule() == NeighborCheck::Relative {
             // (the check searches the ghosts at their positions now)
             self.move_ghosts();
             ghosts_moved = true;

@@ -62,7 +62,7 @@ const MARGIN: f64 = 1.0 - 1e-9;
 pub fn ghost_halo(r_max: f64, skin: f64, check: NeighborCheck) -> f64 {
     match check {
         NeighborCheck::Lammps => 2.0 * r_max + skin,
-        NeighborCheck::Relative => 2.0 * r_max + 2.0 * FAR_SKINS * skin,
+        NeighborCheck::Relative => 2.0 * r_max + candidate_reach(skin),
     }
 }
 
@@ -87,6 +87,8 @@ pub struct SkinCheck {
     caches: Vec<MoverCache>,
     /// The most candidates a chunk has held, for which every chunk keeps room.
     most: usize,
+    /// The locals at the last [`SkinCheck::at_build`].
+    n_local: usize,
     /// Checks made.
     pub checks: u64,
     /// Checks that kept the lists (builds saved against the LAMMPS rule).
@@ -120,6 +122,7 @@ fn candidate_reach(skin: f64) -> f64 {
 impl SkinCheck {
     /// Forgets the movers' candidates, at a build of `n_local` locals.
     pub fn at_build(&mut self, n_local: usize) {
+        self.n_local = n_local;
         let chunks = n_local.div_ceil(crate::neighbor::CHUNK);
         if self.caches.len() < chunks {
             self.caches.resize_with(chunks, MoverCache::default);
@@ -176,10 +179,7 @@ impl SkinCheck {
             self.failed_far += 1;
             false
         } else {
-            assert!(
-                self.caches.iter().map(|c| c.index.len()).sum::<usize>() >= x.len(),
-                "at_build not called"
-            );
+            assert_eq!(x.len(), self.n_local, "locals changed since at_build");
             let counts = MoverCounts {
                 tested: AtomicU64::new(0),
                 searched: AtomicU64::new(0),
