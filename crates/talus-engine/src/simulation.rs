@@ -211,12 +211,14 @@ pub struct Simulation {
     /// Which locals stay at a rebuild (outflow and deletions), kept between builds.
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
-    /// Per chunk: the largest displacement of an integration.
     /// Per chunk of locals at the last initial integration: the largest squared
     /// displacement since the build and the number of movers (`skin_check`).
     chunk_moved: Vec<(f64, u32)>,
     /// The movers of each chunk (indices within the chunk), from the chunk's first slot.
     movers: Vec<u32>,
+    /// Whether the next step's initial integration is done already (by the end of the
+    /// last step's force computation, inside [`Simulation::run`]).
+    pre_integrated: bool,
     /// Per chunk: what the end of the force computation found (see [`ChunkEnd`]).
     chunk_ends: Vec<ChunkEnd>,
     /// The locals that may touch a wall before the next build (slots, increasing):
@@ -278,6 +280,7 @@ impl Simulation {
             chunk_stats: Vec::new(),
             chunk_moved: Vec::new(),
             movers: Vec::new(),
+            pre_integrated: false,
             chunk_ends: Vec::new(),
             near_walls: Vec::new(),
             near_walls_for: Vec::new(),
@@ -556,17 +559,34 @@ impl Simulation {
         }
         self.rebuild();
         let t1 = self.timers.lap(Phase::Neighbor, t0);
-        self.compute_forces(false, false, t1);
+        self.compute_forces(false, false, false, t1);
         self.ready = true;
     }
 
     /// Advances one step.
     pub fn step(&mut self) {
+        self.advance(false);
+    }
+
+    /// Advances one step; with `then`, the end of its force computation also makes the
+    /// next step's initial integration, chunk by chunk while the chunk's forces and
+    /// velocities are in the caches (the same operations on every particle, so the same
+    /// bits as two separate loops). Nothing may read or change the state before that next
+    /// step, which [`Simulation::run`] guarantees.
+    fn advance(&mut self, then: bool) {
         if !self.ready {
             self.setup();
         }
         let t0 = Instant::now();
-        let moved = self.initial_integrate();
+        let moved = if std::mem::take(&mut self.pre_integrated) {
+            let n = self.particles.n_local;
+            self.chunk_moved[..n.div_ceil(CHUNK)]
+                .iter()
+                .map(|m| m.0)
+                .fold(0.0, f64::max)
+        } else {
+            self.initial_integrate()
+        };
         let t1 = self.timers.lap(Phase::Integrate, t0);
         let half_skin = 0.5 * self.config.skin;
         let forced = !self.pending_insert.is_empty()
@@ -625,7 +645,8 @@ impl Simulation {
             self.take_comm_time(Phase::Other);
             t
         };
-        let t4 = self.compute_forces(true, true, t2);
+        let t4 = self.compute_forces(true, true, then, t2);
+        self.pre_integrated = then;
         if self.decomp.is_some() {
             self.globalize_stats();
             self.timers.lap(Phase::Comm, t4);
@@ -679,11 +700,12 @@ impl Simulation {
         self.stats = st;
     }
 
-    /// Runs `n` steps.
+    /// Runs `n` steps (the same bits as `n` calls of [`Simulation::step`]; each step but
+    /// the last makes the next one's initial integration at its end).
     pub fn run(&mut self, n: u64) {
         let _awake = crate::awake::KeepAwake::new();
-        for _ in 0..n {
-            self.step();
+        for k in 0..n {
+            self.advance(k + 1 < n);
         }
     }
 
@@ -957,9 +979,10 @@ impl Simulation {
         self.refresh_kick();
     }
 
-    /// Pair forces, the per-particle sum, gravity, walls, freezing. Returns the time at
-    /// which it finished.
-    fn compute_forces(&mut self, update: bool, finish: bool, t0: Instant) -> Instant {
+    /// Pair forces, the per-particle sum, gravity, walls, freezing; with `finish` the
+    /// second half-kick, and with `then` too the next step's initial integration (see
+    /// [`Simulation::advance`]). Returns the time at which it finished.
+    fn compute_forces(&mut self, update: bool, finish: bool, then: bool, t0: Instant) -> Instant {
         let dt = self.config.dt;
         let table = &self.config.contacts;
         let n = self.particles.n_local;
@@ -1074,7 +1097,8 @@ impl Simulation {
         crate::shared::resize_roomy(&mut self.wall_force, n * nw, ZERO);
         let wall_history = SharedMut::new(&mut p.wall_history[..n * nw]);
         let wall_force = SharedMut::new(&mut self.wall_force[..n * nw]);
-        let (radius, mass, frozen, x, id) = (&p.radius, &p.mass, &p.frozen, &p.x, &p.id);
+        let (radius, mass, frozen, id, xb) = (&p.radius, &p.mass, &p.frozen, &p.id, &p.x_at_build);
+        let xs = SharedMut::new(&mut p.x[..n]);
         let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
         let (fs, ts) = (
             SharedMut::new(&mut p.force[..n]),
@@ -1090,15 +1114,23 @@ impl Simulation {
         let near = self.near_walls_for == *walls && !self.walls_on_all;
         let near_list = &self.near_walls;
         let kick = &self.kick;
+        let then = then && finish;
+        if then {
+            crate::shared::resize_roomy(&mut self.movers, n, 0);
+        }
+        let movers = SharedMut::new(&mut self.movers[..if then { n } else { 0 }]);
+        let half_sq = crate::skin_check::mover_threshold_sq(self.config.skin);
         crate::awake::map_into(nchunks, &mut self.chunk_ends, ChunkEnd::default(), |c| {
             let r = chunk(c, n);
             let mut end = ChunkEnd::default();
             let clock = Instant::now();
-            // SAFETY: chunk c owns its particles, their wall histories and wall forces.
-            let (fc, tc, v, w, wh, wf) = unsafe {
+            // SAFETY: chunk c owns its particles, their wall histories and wall forces
+            // (and nothing reads another chunk's positions in this loop).
+            let (fc, tc, x, v, w, wh, wf) = unsafe {
                 (
                     fs.range(r.start, r.end),
                     ts.range(r.start, r.end),
+                    xs.range(r.start, r.end),
                     vs.range(r.start, r.end),
                     ws.range(r.start, r.end),
                     wall_history.range(r.start * nw, r.end * nw),
@@ -1113,7 +1145,7 @@ impl Simulation {
                     radius: &radius[r.clone()],
                     mass: &mass[r.clone()],
                     frozen: &frozen[r.clone()],
-                    x: &x[r.clone()],
+                    x,
                     v,
                     omega: w,
                     id: &id[r.clone()],
@@ -1136,12 +1168,29 @@ impl Simulation {
                     &frozen[r.clone()],
                     fc,
                     tc,
-                    &x[r.clone()],
-                    &id[r],
+                    x,
+                    &id[r.clone()],
                     v,
                     w,
                 );
                 end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
+                if then {
+                    // SAFETY: chunk c's own movers.
+                    let m = unsafe { movers.range(r.start, r.end) };
+                    end.moved = initial_integrate_chunk(
+                        self.config.dt,
+                        &kick[r.clone()],
+                        &frozen[r.clone()],
+                        fc,
+                        tc,
+                        &xb[r],
+                        x,
+                        v,
+                        w,
+                        half_sq,
+                        m,
+                    );
+                }
                 end.seconds[2] = walled.elapsed().as_secs_f64();
             }
             end
@@ -1153,6 +1202,12 @@ impl Simulation {
                 e.stats.max_overlap_ids,
             );
             stats.nonfinite = min_id(stats.nonfinite, e.stats.nonfinite);
+        }
+        if then {
+            crate::shared::resize_roomy(&mut self.chunk_moved, nchunks, (0.0, 0));
+            for (m, e) in self.chunk_moved.iter_mut().zip(&self.chunk_ends[..nchunks]) {
+                *m = e.moved;
+            }
         }
         self.stats = stats;
         self.wall_force_fresh = true;
@@ -1571,6 +1626,8 @@ unsafe fn gather_chunk_avx2(
 struct ChunkEnd {
     stats: StepStats,
     seconds: [f64; 3],
+    /// The next step's initial integration, when made here: as `chunk_moved`.
+    moved: (f64, u32),
 }
 
 impl Default for ChunkEnd {
@@ -1578,6 +1635,7 @@ impl Default for ChunkEnd {
         ChunkEnd {
             stats: StepStats::none(),
             seconds: [0.0; 3],
+            moved: (0.0, 0),
         }
     }
 }

@@ -48,6 +48,28 @@ fn checksum_is_independent_of_thread_count() {
     assert_eq!(sums[0], sums[2]);
 }
 
+/// `run(n)` makes each step's next initial integration at the end of its force
+/// computation; that must give the bits of `n` separate steps, also across builds and
+/// when `run` is called in pieces.
+#[test]
+fn run_gives_the_bits_of_single_steps() {
+    let mut one = settle(true);
+    for _ in 0..700 {
+        one.step();
+    }
+    let mut fused = settle(true);
+    fused.run(300);
+    fused.step();
+    fused.run(399);
+    assert!(
+        fused.neighbor.builds > 3,
+        "builds {}",
+        fused.neighbor.builds
+    );
+    assert_eq!(one.checksum(), fused.checksum());
+    assert_eq!(one.neighbor.builds, fused.neighbor.builds);
+}
+
 #[test]
 fn checksum_is_independent_of_sorting() {
     let sums: Vec<u64> = [0, 1, 5]
