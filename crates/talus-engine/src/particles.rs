@@ -98,6 +98,11 @@ pub struct Particles {
     /// Dense map from id to local slot ([`NONE`] when absent).
     #[serde(skip)]
     pub index_of: Vec<u32>,
+    /// The ghosts that are images of ghosts (along a second periodic axis, or of a ghost
+    /// from another process), in slot order: [`Particles::update_ghosts`] copies them
+    /// after the images of locals, without scanning every ghost.
+    #[serde(skip)]
+    images_of_ghosts: Vec<u32>,
 }
 
 impl Particles {
@@ -140,6 +145,7 @@ impl Particles {
         self.shift.truncate(n);
         self.source.truncate(n);
         self.copy_from.truncate(n);
+        self.images_of_ghosts.clear();
     }
 
     /// Appends a local particle. Ghosts must have been cleared. Returns its slot.
@@ -312,6 +318,9 @@ impl Particles {
 
     /// Appends a ghost: a copy of local `src` seen at image `shift`.
     pub fn push_ghost(&mut self, src: usize, shift: Vec3) {
+        if src >= self.n_local {
+            self.images_of_ghosts.push(self.n_slots() as u32);
+        }
         self.id.push(self.id[src]);
         self.kind.push(self.kind[src]);
         self.radius.push(self.radius[src]);
@@ -374,12 +383,9 @@ impl Particles {
                 }
             });
         }
-        for g in n..slots {
-            let s = self.copy_from[g];
-            if s == NONE || (s as usize) < n {
-                continue;
-            }
-            let s = s as usize;
+        for &g in &self.images_of_ghosts {
+            let g = g as usize;
+            let s = self.copy_from[g] as usize;
             self.x[g] = self.x[s];
             self.v[g] = self.v[s];
             self.omega[g] = self.omega[s];
