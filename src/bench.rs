@@ -133,8 +133,9 @@ pub struct BenchResult {
     /// Movers tested for missed contacts in all checks, and those searched for their
     /// candidates.
     pub movers: (u64, u64),
-    /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence).
-    pub build_parts: [f64; 5],
+    /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence,
+    /// ghosts).
+    pub build_parts: [f64; 6],
     /// Pairs in the half list at the end.
     pub pairs: usize,
     /// Contacts at the end.
@@ -243,8 +244,8 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s",
-        r.build_parts[0], r.build_parts[1], r.build_parts[2], r.build_parts[3], r.build_parts[4]
+        "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s, ghosts {:.3} s",
+        r.build_parts[0], r.build_parts[1], r.build_parts[2], r.build_parts[3], r.build_parts[4], r.build_parts[5]
     );
     let _ = writeln!(
         s,

@@ -187,8 +187,9 @@ pub struct NeighborList {
     /// again in a larger one (a first build, or rows that grew by a quarter).
     pub window_overflows: u64,
     /// Seconds spent in the parts of [`NeighborList::build`]: binning, row search,
-    /// concatenation, placing rows and histories, partner positions.
-    pub build_seconds: [f64; 5],
+    /// concatenation, placing rows and histories, partner positions; and, counted by the
+    /// simulation's builds, making the ghosts (other processes' and periodic images).
+    pub build_seconds: [f64; 6],
 }
 
 /// Separation of slots `i` and `j`: `(x_i - x_j) - (shift_j - shift_i)`. Swapping the
@@ -587,7 +588,7 @@ impl NeighborList {
     pub fn build(&mut self, p: &Particles, r_max: f64, n_types: usize) {
         let cutoff = 2.0 * r_max + self.skin;
         let mut clock = std::time::Instant::now();
-        let mut lap = |k: usize, times: &mut [f64; 5]| {
+        let mut lap = |k: usize, times: &mut [f64; 6]| {
             let now = std::time::Instant::now();
             times[k] += (now - clock).as_secs_f64();
             clock = now;

@@ -885,10 +885,12 @@ impl Simulation {
             self.neighbor.spatial_order(p, cutoff, &mut self.order);
             p.permute(&self.order, &mut self.scratch);
         }
+        let made = Instant::now();
         if let Some(d) = &mut self.decomp {
             d.exchange_ghosts(p, halo);
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, halo);
+        self.neighbor.build_seconds[5] += made.elapsed().as_secs_f64();
         self.neighbor
             .build(p, self.r_max, self.config.contacts.n_types);
         let n = p.n_local;
