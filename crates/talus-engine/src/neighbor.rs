@@ -148,8 +148,12 @@ pub struct NeighborList {
     pub pair_start: Vec<u32>,
     /// Owner slot of each pair.
     pub owner: Vec<u32>,
-    /// Partner slot of each pair.
+    /// The slot holding the partner's state ([`Particles::data_slot`] of its slot: a
+    /// periodic image's local source).
     pub partner: Vec<u32>,
+    /// The partner's own slot (an image's, for its shift; the state of an image's slot is
+    /// its build's).
+    pub partner_image: Vec<u32>,
     /// Partner id of each pair.
     pub partner_id: Vec<u64>,
     /// Shear history of each pair.
@@ -192,13 +196,15 @@ pub struct NeighborList {
     pub build_seconds: [f64; 6],
 }
 
-/// Separation of slots `i` and `j`: `(x_i - x_j) - (shift_j - shift_i)`. Swapping the
+/// Separation of slots `i` and `j`: `(x_i - x_j) - (shift_j - shift_i)`, the positions
+/// read at their [`Particles::data_slot`]s and the shifts at the slots. Swapping the
 /// two negates every component exactly (IEEE subtraction is antisymmetric), so `|d|^2`
 /// does not depend on the order, and with `i` the lower id it is the canonical separation
 /// of the module doc.
 #[inline(always)]
 pub fn separation(p: &Particles, i: usize, j: usize) -> Vec3 {
-    let (xi, xj, si, sj) = (p.x[i], p.x[j], p.shift[i], p.shift[j]);
+    let (xi, xj) = (p.x[p.data_slot(i)], p.x[p.data_slot(j)]);
+    let (si, sj) = (p.shift[i], p.shift[j]);
     [
         (xi[0] - xj[0]) - (sj[0] - si[0]),
         (xi[1] - xj[1]) - (sj[1] - si[1]),
@@ -719,6 +725,7 @@ impl NeighborList {
         resize_roomy(&mut self.lower_id, total - total_pairs, 0);
         resize_roomy(&mut self.owner, total_pairs, 0);
         resize_roomy(&mut self.partner, total_pairs, 0);
+        resize_roomy(&mut self.partner_image, total_pairs, 0);
         resize_roomy(&mut self.partner_id, total_pairs, 0);
         resize_roomy(&mut self.history, total_pairs, ZERO);
         resize_roomy(&mut self.statics, total_pairs, PairStatic::default());
@@ -744,6 +751,7 @@ impl NeighborList {
                 lower_id: SharedMut::new(&mut self.lower_id),
                 owner: SharedMut::new(&mut self.owner),
                 partner: SharedMut::new(&mut self.partner),
+                partner_image: SharedMut::new(&mut self.partner_image),
                 partner_id: SharedMut::new(&mut self.partner_id),
                 history: SharedMut::new(&mut self.history),
                 statics: SharedMut::new(&mut self.statics),
@@ -865,6 +873,7 @@ struct RowsOut<'a> {
     lower_id: SharedMut<'a, u64>,
     owner: SharedMut<'a, u32>,
     partner: SharedMut<'a, u32>,
+    partner_image: SharedMut<'a, u32>,
     partner_id: SharedMut<'a, u64>,
     history: SharedMut<'a, Vec3>,
     statics: SharedMut<'a, PairStatic>,
@@ -1164,6 +1173,7 @@ unsafe fn place_rows_chunk(
         out.partner_id.range(ps, pe),
         out.history.range(ps, pe),
     );
+    let img = out.partner_image.range(ps, pe);
     let (statics, cut_sq, ghost) = (
         out.statics.range(ps, pe),
         out.cut_sq.range(ps, pe),
@@ -1210,7 +1220,8 @@ unsafe fn place_rows_chunk(
         for (q, k) in (qs..qe).zip(tail..re) {
             own[q] = i as u32;
             let (idk, slot) = entries[k];
-            par[q] = slot;
+            par[q] = p.data_slot(slot as usize) as u32;
+            img[q] = slot;
             pid[q] = idk;
             while os < oe && old.id[os] < idk {
                 os += 1;

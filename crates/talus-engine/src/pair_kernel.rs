@@ -38,6 +38,7 @@ const AHEAD_TEST: usize = 32;
 pub(crate) struct Rows<'a> {
     pub pair_start: &'a [u32],
     pub partner: &'a [u32],
+    pub partner_image: &'a [u32],
     pub partner_id: &'a [u64],
     pub statics: &'a [PairStatic],
     pub partner_pos: &'a [u32],
@@ -295,7 +296,13 @@ unsafe fn test_pair(
 ) -> bool {
     let i = rows.owner[q] as usize;
     let j = rows.partner[q];
-    let dx = pair_separation(p, i, j as usize, rows.ghost[q]);
+    let dx = pair_separation(
+        p,
+        i,
+        j as usize,
+        rows.partner_image[q] as usize,
+        rows.ghost[q],
+    );
     let rsq = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
     t.q[n] = q as u32;
     t.k[n] = (i - first) as u32;
@@ -316,13 +323,14 @@ unsafe fn test_pair(
 }
 
 /// The canonical separation of a pair whose owner `i` has the lower id:
-/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals.
+/// `(x_i - x_j) - (s_j - s_i)`, the shift term skipped (exactly) when both are locals;
+/// the partner's state is at slot `j`, its shift at its own slot `image`.
 #[inline(always)]
-fn pair_separation(p: &KernelView, i: usize, j: usize, ghost: bool) -> Vec3 {
+fn pair_separation(p: &KernelView, i: usize, j: usize, image: usize, ghost: bool) -> Vec3 {
     let (xi, xj) = (p.x[i], p.x[j]);
     let dx = [xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]];
     if ghost {
-        let (si, sj) = (p.shift[i], p.shift[j]);
+        let (si, sj) = (p.shift[i], p.shift[image]);
         [
             dx[0] - (sj[0] - si[0]),
             dx[1] - (sj[1] - si[1]),

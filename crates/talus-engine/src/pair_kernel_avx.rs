@@ -56,10 +56,13 @@ simd_fn! {
             });
             let ghosts = (rows.ghost[q..q + 4].as_ptr() as *const u32).read_unaligned();
             if ghosts != 0 {
+                // (the partners' shifts at their own slots, their states at their sources')
+                let image = _mm_loadu_si128(rows.partner_image[q..q + 4].as_ptr() as *const __m128i);
+                let g3 = three(image);
                 for (a, d) in d.iter_mut().enumerate() {
                     let (si, sj) = (
                         _mm256_i32gather_pd::<8>(sb.add(a), i3),
-                        _mm256_i32gather_pd::<8>(sb.add(a), j3),
+                        _mm256_i32gather_pd::<8>(sb.add(a), g3),
                     );
                     *d = _mm256_sub_pd(*d, _mm256_sub_pd(sj, si));
                 }

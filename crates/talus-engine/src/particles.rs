@@ -98,11 +98,11 @@ pub struct Particles {
     /// Dense map from id to local slot ([`NONE`] when absent).
     #[serde(skip)]
     pub index_of: Vec<u32>,
-    /// The ghosts that are images of ghosts (along a second periodic axis, or of a ghost
-    /// from another process), in slot order: [`Particles::update_ghosts`] copies them
-    /// after the images of locals, without scanning every ghost.
+    /// The periodic images of ghosts from other processes (and images of those), in slot
+    /// order: the only ghosts [`Particles::update_ghosts`] copies (see
+    /// [`Particles::data_slot`]).
     #[serde(skip)]
-    images_of_ghosts: Vec<u32>,
+    images_of_remote: Vec<u32>,
 }
 
 impl Particles {
@@ -145,7 +145,7 @@ impl Particles {
         self.shift.truncate(n);
         self.source.truncate(n);
         self.copy_from.truncate(n);
-        self.images_of_ghosts.clear();
+        self.images_of_remote.clear();
     }
 
     /// Appends a local particle. Ghosts must have been cleared. Returns its slot.
@@ -318,8 +318,8 @@ impl Particles {
 
     /// Appends a ghost: a copy of local `src` seen at image `shift`.
     pub fn push_ghost(&mut self, src: usize, shift: Vec3) {
-        if src >= self.n_local {
-            self.images_of_ghosts.push(self.n_slots() as u32);
+        if self.source[src] == NONE {
+            self.images_of_remote.push(self.n_slots() as u32);
         }
         self.id.push(self.id[src]);
         self.kind.push(self.kind[src]);
@@ -353,37 +353,25 @@ impl Particles {
         self.copy_from.push(NONE);
     }
 
-    /// Copies position, velocity and spin of every ghost from its local source (the
-    /// per-step "forward communication" of a serial run).
-    pub fn update_ghosts(&mut self) {
-        let (n, slots) = (self.n_local, self.n_slots());
-        // images of locals in parallel (their parents are up to date), then, in slot order,
-        // images of ghosts (parents in lower slots, so updated before them)
-        {
-            use crate::shared::SharedMut;
-            let (x, v, w) = (
-                SharedMut::new(&mut self.x),
-                SharedMut::new(&mut self.v),
-                SharedMut::new(&mut self.omega),
-            );
-            let copy_from = &self.copy_from;
-            crate::awake::for_each_block(slots - n, crate::neighbor::BLOCK, |r| {
-                for (g, &s) in (r.start + n..).zip(&copy_from[r.start + n..r.end + n]) {
-                    let s = s as usize;
-                    if s < n {
-                        assert!(g < x.len() && g < v.len() && g < w.len());
-                        // SAFETY: in bounds (s < n <= g); ghost g is written by this block
-                        // only, and the locals are only read here, through raw pointers.
-                        unsafe {
-                            *x.as_mut_ptr().add(g) = *x.as_mut_ptr().add(s);
-                            *v.as_mut_ptr().add(g) = *v.as_mut_ptr().add(s);
-                            *w.as_mut_ptr().add(g) = *w.as_mut_ptr().add(s);
-                        }
-                    }
-                }
-            });
+    /// The slot that holds the current position, velocity and spin of slot `s`: its own
+    /// for a local or a ghost from another process (which the decomposition updates every
+    /// step) and the images of such a ghost ([`Particles::update_ghosts`]); for a periodic
+    /// image of a local, that local (its source). An image's own slot keeps its state of
+    /// the build it was made at, and its image shift.
+    #[inline(always)]
+    pub fn data_slot(&self, s: usize) -> usize {
+        match self.source[s] {
+            NONE => s,
+            src => src as usize,
         }
-        for &g in &self.images_of_ghosts {
+    }
+
+    /// Copies position, velocity and spin to the periodic images of ghosts from other
+    /// processes, in slot order (an image of an image after its parent). The images of
+    /// locals are not copied: whatever reads a slot's state between builds reads it at
+    /// [`Particles::data_slot`].
+    pub fn update_ghosts(&mut self) {
+        for &g in &self.images_of_remote {
             let g = g as usize;
             let s = self.copy_from[g] as usize;
             self.x[g] = self.x[s];

@@ -31,7 +31,7 @@ impl Simulation {
         }
         for i in 0..p.n_local {
             for q in nl.pair_start[i] as usize..nl.pair_start[i + 1] as usize {
-                let j = nl.partner[q] as usize;
+                let j = nl.partner_image[q] as usize;
                 let d = crate::neighbor::separation(p, i, j);
                 let rs = p.radius[i] + p.radius[j];
                 if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= rs * rs {

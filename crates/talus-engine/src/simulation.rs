@@ -1015,6 +1015,7 @@ impl Simulation {
             let rows = Rows {
                 pair_start: &nl.pair_start,
                 partner: &nl.partner,
+                partner_image: &nl.partner_image,
                 partner_id: &nl.partner_id,
                 statics: &nl.statics,
                 partner_pos: &nl.partner_pos,

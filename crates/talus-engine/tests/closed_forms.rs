@@ -175,7 +175,7 @@ fn energy_is_conserved_without_damping_or_friction() {
         for q in 0..sim.neighbor.n_pairs() {
             let (i, j) = (
                 sim.neighbor.owner[q] as usize,
-                sim.neighbor.partner[q] as usize,
+                sim.neighbor.partner_image[q] as usize,
             );
             let d = talus_engine::neighbor::separation(p, i, j);
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
