@@ -3,14 +3,46 @@
 //! image), reused between calls.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use talus_engine::vec3::Vec3;
+
+/// A multiply-rotate hash of the cells' integer keys (the standard library's SipHash,
+/// made to resist chosen keys, cost most of a placement test).
+#[derive(Default, Clone, Copy)]
+struct CellHasher(u64);
+
+impl CellHasher {
+    #[inline(always)]
+    fn mix(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+}
+
+impl Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.mix(b as u64);
+        }
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.mix(v as u64);
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.mix(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
 
 /// Spheres already present near a region, for overlap tests.
 #[derive(Default, Debug)]
 pub struct Placement {
     cell: f64,
     periodic: [Option<(f64, f64)>; 3],
-    grid: HashMap<[i64; 3], Vec<usize>>,
+    /// Some periodic axis has fewer than three cells (neighbouring cells then repeat).
+    wraps_onto_itself: bool,
+    grid: HashMap<[i64; 3], Vec<usize>, BuildHasherDefault<CellHasher>>,
     spheres: Vec<(Vec3, f64)>,
 }
 
@@ -20,6 +52,7 @@ impl Placement {
     pub fn reset(&mut self, cell: f64, periodic: [Option<(f64, f64)>; 3]) {
         self.cell = cell;
         self.periodic = periodic;
+        self.wraps_onto_itself = (0..3).any(|a| self.periodic_cells(a).is_some_and(|n| n < 3));
         for v in self.grid.values_mut() {
             v.clear();
         }
@@ -65,7 +98,8 @@ impl Placement {
                             *c = c.rem_euclid(nc);
                         }
                     }
-                    if !keys[..nk].contains(&kk) {
+                    // (only a periodic axis of fewer than three cells repeats a cell)
+                    if !self.wraps_onto_itself || !keys[..nk].contains(&kk) {
                         keys[nk] = kk;
                         nk += 1;
                     }
