@@ -218,8 +218,16 @@ macro_rules! unlisted_near_for {
     ($name:ident, $features:literal, $scan:expr) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $features)]
-        unsafe fn $name(&self, p: &Particles, i: usize, r: f64, extra: f64, out: &mut Vec<u32>) {
-            self.unlisted_near_with(p, i, r, extra, out, $scan)
+        unsafe fn $name(
+            &self,
+            p: &Particles,
+            i: usize,
+            r: f64,
+            extra: f64,
+            s_i: f64,
+            out: &mut Vec<u32>,
+        ) {
+            self.unlisted_near_with(p, i, r, extra, s_i, out, $scan)
         }
     };
 }
@@ -257,20 +265,21 @@ impl NeighborList {
         i: usize,
         r_max: f64,
         extra: f64,
+        s_i: f64,
         out: &mut Vec<u32>,
     ) {
         #[cfg(target_arch = "x86_64")]
         match crate::simd::level() {
             // SAFETY: the CPU has the features (checked at run time).
             crate::simd::Level::Avx512 => {
-                return unsafe { self.unlisted_near_avx512(p, i, r_max, extra, out) }
+                return unsafe { self.unlisted_near_avx512(p, i, r_max, extra, s_i, out) }
             }
             crate::simd::Level::Avx2 => {
-                return unsafe { self.unlisted_near_avx2(p, i, r_max, extra, out) }
+                return unsafe { self.unlisted_near_avx2(p, i, r_max, extra, s_i, out) }
             }
             crate::simd::Level::Scalar => {}
         }
-        self.unlisted_near_with(p, i, r_max, extra, out, Scan::Scalar)
+        self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar)
     }
 
     unlisted_near_for!(unlisted_near_avx512, "avx2,avx512f,avx512vl", Scan::Avx512);
@@ -283,6 +292,7 @@ impl NeighborList {
         i: usize,
         r_max: f64,
         extra: f64,
+        s_i: f64,
         out: &mut Vec<u32>,
         scan: Scan,
     ) {
@@ -310,10 +320,21 @@ impl NeighborList {
         );
         let higher = &self.partner_id[ps..pe];
         let lower = &self.lower_id[fs - ps..fe - pe];
+        let b = &self.binned;
         let keep = |k: u32, out: &mut Vec<u32>| {
             let j = self.cell_slots[k as usize];
             let idj = p.id[j as usize];
             if idj == idi || (fi && p.frozen[j as usize]) {
+                return;
+            }
+            // the reach this pair needs: both may move `FAR_SKINS` of their own list skins
+            // (the binned radius of a slot is its list radius `R + (s_j - skin) / 2`)
+            let k = k as usize;
+            let rj = p.radius[j as usize];
+            let s_j = self.skin + 2.0 * (b.r[k] - rj);
+            let need = (ri + rj + crate::skin_check::FAR_SKINS * (s_i + s_j)) * (1.0 + 1e-9);
+            let d = [bi[0] - b.x[k], bi[1] - b.y[k], bi[2] - b.z[k]];
+            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= need * need {
                 return;
             }
             let listed = if idj > idi {
@@ -441,7 +462,7 @@ impl NeighborList {
     }
 
     /// Bins every slot into a cell grid of edge >= `edge` over the slots' bounding box.
-    fn bin(&mut self, p: &Particles, edge: f64) {
+    fn bin(&mut self, p: &Particles, radius: &[f64], edge: f64) {
         let n = p.n_slots();
         // bounding box (min and max are exact, so the parallel reduction gives the same
         // result in any order)
@@ -563,7 +584,7 @@ impl NeighborList {
                         *bx.get_mut(at) = x[0] + sh[0];
                         *by.get_mut(at) = x[1] + sh[1];
                         *bz.get_mut(at) = x[2] + sh[2];
-                        *br.get_mut(at) = p.radius[s];
+                        *br.get_mut(at) = radius[s];
                     }
                 }
             });
@@ -584,15 +605,18 @@ impl NeighborList {
     /// within the caches, where a layer of its long axis would not be.
     pub fn spatial_order(&mut self, p: &Particles, cutoff: f64, order: &mut Vec<u32>) {
         assert_eq!(p.n_slots(), p.n_local, "sort before ghosts are built");
-        self.bin(p, cutoff);
+        self.bin(p, &p.radius, cutoff);
         order.clear();
         order.extend_from_slice(&self.cell_slots);
     }
 
-    /// Builds the lists. Ghosts must be in place; locals carry `prev_row`.
-    /// Pairs of two frozen particles are left out.
-    pub fn build(&mut self, p: &Particles, r_max: f64, n_types: usize) {
-        let cutoff = 2.0 * r_max + self.skin;
+    /// Builds the lists: every pair of slots within `(L_i + L_j) + skin`, with `L` the
+    /// slots' list radii `list_radius` (a particle's radius, and half of what its own list
+    /// skin exceeds the skin by: see `skin_check::FAST_SKINS`; `l_max` the largest).
+    /// Ghosts must be in place; locals carry `prev_row`. Pairs of two frozen particles are
+    /// left out.
+    pub fn build(&mut self, p: &Particles, list_radius: &[f64], l_max: f64, n_types: usize) {
+        let cutoff = 2.0 * l_max + self.skin;
         let mut clock = std::time::Instant::now();
         let mut lap = |k: usize, times: &mut [f64; 6]| {
             let now = std::time::Instant::now();
@@ -600,7 +624,7 @@ impl NeighborList {
             clock = now;
         };
         let mut times = self.build_seconds;
-        self.bin(p, cutoff);
+        self.bin(p, list_radius, cutoff);
         lap(0, &mut times);
         // rows for every slot (see full_rows_chunk for who owns what)
         let n = p.n_slots();
@@ -640,6 +664,7 @@ impl NeighborList {
             cell_slots: &self.cell_slots,
             cell_of: &self.cell_of,
             binned: &self.binned,
+            radius: list_radius,
         };
         let level = crate::simd::level();
         let skin = self.skin;
@@ -817,6 +842,8 @@ struct Grid<'a> {
     cell_slots: &'a [u32],
     cell_of: &'a [u32],
     binned: &'a Binned,
+    /// The slots' list radii (those binned).
+    radius: &'a [f64],
 }
 
 /// Entries past the last slot in the [`Binned`] arrays.
@@ -931,7 +958,7 @@ fn full_rows_chunk(
         let cx = cell % dims[0];
         let cy = (cell / dims[0]) % dims[1];
         let cz = cell / (dims[0] * dims[1]);
-        let (idi, ri, fi) = (p.id[i], p.radius[i], p.frozen[i]);
+        let (idi, ri, fi) = (p.id[i], grid.radius[i], p.frozen[i]);
         let (x, sh) = (p.x[i], p.shift[i]);
         let xi = [x[0] + sh[0], x[1] + sh[1], x[2] + sh[2]];
         let mut hits = 0usize;

@@ -26,7 +26,7 @@ use crate::neighbor::{build_periodic_ghosts, chunk, NeighborList, PairForce, CHU
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
-use crate::skin_check::{ghost_halo, NeighborCheck, SkinCheck, FAR_SKINS};
+use crate::skin_check::{ghost_halo, NeighborCheck, SkinCheck, FAR_SKINS, FAST_SKINS, MOVER_NORM};
 use crate::timers::{Phase, Timers};
 use crate::vec3::{Vec3, ZERO};
 use serde::{Deserialize, Serialize};
@@ -181,6 +181,10 @@ pub struct EngineState {
     pub counters: FlowCounters,
     /// Neighbour builds so far.
     pub builds: u64,
+    /// Per particle: listed with the fast list skin at the last build
+    /// ([`crate::skin_check::FAST_SKINS`]), so that a restore rebuilds the same lists.
+    #[serde(default)]
+    pub fast: Vec<bool>,
 }
 
 /// A running simulation.
@@ -236,6 +240,21 @@ pub struct Simulation {
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
+    /// Per local, from the last build: its list skin (the skin, or [`FAST_SKINS`] skins
+    /// for a fast particle under the relative rule).
+    skins: Vec<f64>,
+    /// The largest list skin of the last build over all processes.
+    s_max: f64,
+    /// Per slot, from the last build: the list radius `R + (s_i - skin) / 2`.
+    list_radius: Vec<f64>,
+    /// The largest of `list_radius`.
+    l_max: f64,
+    /// After a restore, until its lists are rebuilt: the ids listed with the fast skin at
+    /// the saved build (sorted).
+    restored_fast: Option<Vec<u64>>,
+    /// The coming build was forced (insertions, deletions, a request, or a non-finite
+    /// displacement) on some process: no fast skins.
+    forced_build: bool,
     /// The counts of [`NeighborCheck::Relative`]'s checks.
     pub skin_check: SkinCheck,
     /// Force of each wall on each local touching it in the last force evaluation
@@ -248,11 +267,13 @@ pub struct Simulation {
 
 /// Per-particle half-step factors of `fix nve/sphere`, `dt/2 / m` and
 /// `dt/2 / 0.4 / (R^2 m)`, refreshed at every neighbour build (same bits as computing them
-/// every step).
+/// every step), and `1 / s_i^2` of the particle's list skin (displacements are measured
+/// in it).
 #[derive(Clone, Copy, Debug, Default)]
 struct Kick {
     linear: f64,
     angular: f64,
+    inv_skin_sq: f64,
 }
 
 impl Simulation {
@@ -289,6 +310,12 @@ impl Simulation {
             chunk_bounds: Vec::new(),
             decomp: None,
             kick: Vec::new(),
+            skins: Vec::new(),
+            s_max: 0.0,
+            list_radius: Vec::new(),
+            l_max: 0.0,
+            restored_fast: None,
+            forced_build: false,
             skin_check: SkinCheck::default(),
             wall_force: Vec::new(),
             wall_force_fresh: false,
@@ -341,7 +368,7 @@ impl Simulation {
             .expect("a domain decomposition needs a non-periodic axis");
         let mut d = Decomposition::new(comm, axis, (dom.lo[axis], dom.hi[axis]));
         let h = d.histogram(xs.map(|x| x[axis]), 4096);
-        let halo = ghost_halo(r_max, config.skin, config.neighbor_check);
+        let halo = ghost_halo(r_max, FAST_SKINS * config.skin, config.neighbor_check);
         d.cuts = d.cuts_from_histogram(&h, Self::min_slab(halo));
         d
     }
@@ -369,10 +396,94 @@ impl Simulation {
         }
     }
 
-    /// How far the ghosts reach ([`ghost_halo`] of the [`Simulation::rebuild_rule`]), with a
-    /// margin against rounding.
+    /// How far the ghosts reach ([`ghost_halo`] of the [`Simulation::rebuild_rule`] for
+    /// the build's largest list skin `s_max`), with a margin against rounding.
     fn halo(&self) -> f64 {
-        ghost_halo(self.r_max, self.config.skin, self.rebuild_rule()) * (1.0 + 1e-9)
+        ghost_halo(self.r_max, self.s_max, self.rebuild_rule()) * (1.0 + 1e-9)
+    }
+
+    /// The list skin of a fast particle: [`FAST_SKINS`] skins under the relative rule when
+    /// the ghosts' reach with it fits every periodic length, else the skin.
+    fn fast_skin(&self) -> f64 {
+        let dom = &self.config.domain;
+        let fast = FAST_SKINS * self.config.skin;
+        let halo = ghost_halo(self.r_max, fast, NeighborCheck::Relative);
+        let fits = (0..3).all(|a| !dom.periodic[a] || dom.hi[a] - dom.lo[a] >= halo);
+        if self.rebuild_rule() == NeighborCheck::Relative && fits {
+            fast
+        } else {
+            self.config.skin
+        }
+    }
+
+    /// Whether slot `s` gets the fast list skin at this build: from its velocity, or after
+    /// a restore from the saved build's list.
+    fn is_fast_slot(&self, s: usize) -> bool {
+        let p = &self.particles;
+        match &self.restored_fast {
+            Some(ids) => ids.binary_search(&p.id[s]).is_ok(),
+            None => crate::skin_check::is_fast(p.v[s], self.config.dt, self.config.skin),
+        }
+    }
+
+    /// The largest list skin of this build over all processes (before the ghosts are made).
+    fn build_s_max(&self) -> f64 {
+        let (skin, fast) = (self.config.skin, self.fast_skin());
+        if fast == skin || (self.forced_build && self.restored_fast.is_none()) {
+            return skin;
+        }
+        let any = match &self.restored_fast {
+            // (the saved list is the whole state's, on every process)
+            Some(ids) => !ids.is_empty(),
+            None => {
+                let mine = (0..self.particles.n_local).any(|s| self.is_fast_slot(s));
+                match &self.decomp {
+                    Some(d) => d.comm.any(mine),
+                    None => mine,
+                }
+            }
+        };
+        if any {
+            fast
+        } else {
+            skin
+        }
+    }
+
+    /// The list skins of the locals and the list radii of all slots for this build (the
+    /// ghosts in place; `s_max` set).
+    fn list_skins(&mut self) {
+        let (skin, n, slots) = (
+            self.config.skin,
+            self.particles.n_local,
+            self.particles.n_slots(),
+        );
+        let fast = if self.s_max > skin {
+            self.fast_skin()
+        } else {
+            skin
+        };
+        let mut lr = std::mem::take(&mut self.list_radius);
+        crate::shared::resize_roomy(&mut lr, slots, 0.0);
+        let mut sk = std::mem::take(&mut self.skins);
+        crate::shared::resize_roomy(&mut sk, n, skin);
+        let mut l_max: f64 = 0.0;
+        for s in 0..slots {
+            let si = if fast > skin && self.is_fast_slot(s) {
+                fast
+            } else {
+                skin
+            };
+            let r = self.particles.radius[s];
+            lr[s] = if si == skin { r } else { r + 0.5 * (si - skin) };
+            l_max = l_max.max(lr[s]);
+            if s < n {
+                sk[s] = si;
+            }
+        }
+        self.list_radius = lr;
+        self.skins = sk;
+        self.l_max = l_max.max(self.r_max);
     }
 
     /// Restores a simulation saved by [`Simulation::state`] over the processes of `comm`
@@ -411,9 +522,15 @@ impl Simulation {
                 .collect(),
             counters: state.counters,
             builds: state.builds,
+            fast: (0..keep.len())
+                .filter(|&k| pick(k) && k < state.fast.len())
+                .map(|k| state.fast[k])
+                .collect(),
         };
         let mut sim = Self::from_state(config, &sub);
         sim.r_max = r_max;
+        // (the ghosts' list skins too: every process has the whole state)
+        sim.restored_fast = Some(fast_ids(state));
         // rows owned by particles elsewhere: needed by the ghost owners of this slab
         for (k, row) in state.pair_history.iter().enumerate() {
             if !keep[k] && !row.is_empty() {
@@ -448,6 +565,7 @@ impl Simulation {
         sim.step = state.step;
         sim.counters = state.counters;
         sim.restored = true;
+        sim.restored_fast = Some(fast_ids(state));
         sim
     }
 
@@ -482,6 +600,7 @@ impl Simulation {
             whole
                 .pair_history
                 .push(std::mem::take(&mut st.pair_history[k]));
+            whole.fast.push(st.fast[k]);
         }
         whole
     }
@@ -516,6 +635,14 @@ impl Simulation {
             pair_history: order.iter().map(|&s| rows[s as usize].clone()).collect(),
             counters: self.counters,
             builds: self.neighbor.builds,
+            fast: order
+                .iter()
+                .map(|&s| {
+                    self.skins
+                        .get(s as usize)
+                        .is_some_and(|&k| k > self.config.skin)
+                })
+                .collect(),
         }
     }
 
@@ -588,7 +715,6 @@ impl Simulation {
             self.initial_integrate()
         };
         let t1 = self.timers.lap(Phase::Integrate, t0);
-        let half_skin = 0.5 * self.config.skin;
         let forced = !self.pending_insert.is_empty()
             || !self.pending_delete.is_empty()
             || std::mem::take(&mut self.rebuild_requested);
@@ -600,7 +726,12 @@ impl Simulation {
             moved = d.comm.max_f64(moved);
             d.comm_seconds += c.elapsed().as_secs_f64();
         }
-        let mut want = moved > half_skin * half_skin;
+        // (displacements in units of each particle's own list skin: a quarter is half of it)
+        let mut want = moved > 0.25;
+        // a build forced on any process (insertions, deletions, a request) lists every
+        // particle with the skin: the next forced one may come before long-lived lists
+        // would pay for their pairs (a pour inserts every few steps)
+        self.forced_build = !moved.is_finite();
         let mut t1 = t1;
         let mut ghosts_moved = false;
         if want && moved.is_finite() && self.rebuild_rule() == NeighborCheck::Relative {
@@ -612,9 +743,9 @@ impl Simulation {
             let n = self.particles.n_local;
             let (p, nl) = (&self.particles, &self.neighbor);
             let comm = self.decomp.as_ref().map(|d| &*d.comm);
-            let r_max = self.r_max;
+            let (l_max, skins) = (self.l_max, &self.skins);
             let search = |i: usize, reach: f64, out: &mut Vec<u32>| {
-                nl.unlisted_near(p, i, r_max, reach, out)
+                nl.unlisted_near(p, i, l_max, reach, skins[i], out)
             };
             let touches = |i: usize, slots: &[u32]| nl.touches_any(p, i, slots);
             let chunk_moved = &self.chunk_moved[..n.div_ceil(CHUNK)];
@@ -624,7 +755,8 @@ impl Simulation {
                 &self.movers[..n],
                 chunk_moved,
                 moved,
-                self.config.skin,
+                &self.skins[..n],
+                self.s_max,
                 comm,
                 &search,
                 &touches,
@@ -753,7 +885,6 @@ impl Simulation {
         let nchunks = n.div_ceil(CHUNK);
         crate::shared::resize_roomy(&mut self.movers, n, 0);
         let movers = SharedMut::new(&mut self.movers[..n]);
-        let half_sq = crate::skin_check::mover_threshold_sq(self.config.skin);
         crate::awake::map_into(nchunks, &mut self.chunk_moved, (0.0, 0), |c| {
             let r = chunk(c, n);
             // SAFETY: chunk c's own particles.
@@ -775,7 +906,6 @@ impl Simulation {
                 x,
                 v,
                 w,
-                half_sq,
                 m,
             )
         });
@@ -790,9 +920,13 @@ impl Simulation {
         // (a restored simulation builds its first lists in rebuild_lists_as_saved, from the
         // histories it installed; every build here retires the rows of the one before)
         self.neighbor.retire_rows(&mut self.particles);
-        let halo = self.halo();
         let p = &mut self.particles;
+        let ghosts = p.n_slots() - p.n_local;
         p.clear_ghosts();
+        // (room for a quarter more ghosts than the last build had: their number follows
+        // the flow near the periodic faces, and a new most should not allocate in the
+        // step loop)
+        p.reserve(ghosts + ghosts / 4 + 64);
         let dom = &self.config.domain;
         let n = p.n_local;
         {
@@ -870,6 +1004,11 @@ impl Simulation {
                 p.push(&q);
             }
         }
+        // the list skins of this build set how far the ghosts reach
+        self.s_max = self.build_s_max();
+        let halo = self.halo();
+        let p = &mut self.particles;
+        let dom = &self.config.domain;
         let cutoff = 2.0 * self.r_max + self.config.skin;
         if let Some(d) = &mut self.decomp {
             #[allow(clippy::manual_is_multiple_of)]
@@ -891,8 +1030,14 @@ impl Simulation {
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, halo);
         self.neighbor.build_seconds[5] += made.elapsed().as_secs_f64();
-        self.neighbor
-            .build(p, self.r_max, self.config.contacts.n_types);
+        self.list_skins();
+        let p = &mut self.particles;
+        self.neighbor.build(
+            p,
+            &self.list_radius,
+            self.l_max,
+            self.config.contacts.n_types,
+        );
         let n = p.n_local;
         p.x_at_build[..n].copy_from_slice(&p.x[..n]);
         self.skin_check.at_build(n);
@@ -909,7 +1054,7 @@ impl Simulation {
         let p = &self.particles;
         let n = p.n_local;
         let walls = &self.config.domain.walls;
-        let reach = FAR_SKINS * self.config.skin;
+        let skins = &self.skins;
         let blocks = n.div_ceil(crate::neighbor::BLOCK);
         if self.near_parts.len() < blocks {
             self.near_parts.resize_with(blocks, Vec::new);
@@ -922,6 +1067,7 @@ impl Simulation {
             out.reserve(r.len());
             for k in r {
                 let x = p.x_at_build[k];
+                let reach = FAR_SKINS * skins[k];
                 let far = |w: &crate::wall::Wall| w.distance(x).abs() > p.radius[k] + reach;
                 if !walls.iter().all(far) {
                     out.push(k as u32);
@@ -939,7 +1085,7 @@ impl Simulation {
         let dtf = 0.5 * self.config.dt;
         // LAMMPS fix_nve_sphere.cpp: dtfrotate = dtf / inertia with inertia = 0.4
         let dtfrotate = dtf / 0.4;
-        let p = &self.particles;
+        let (p, skins) = (&self.particles, &self.skins);
         crate::shared::resize_roomy(&mut self.kick, p.n_local, Kick::default());
         let kick = SharedMut::new(&mut self.kick);
         crate::awake::for_each_block(p.n_local, crate::neighbor::BLOCK, |r| {
@@ -949,6 +1095,7 @@ impl Simulation {
                 *k = Kick {
                     linear: dtf / p.mass[i],
                     angular: dtfrotate / (p.radius[i] * p.radius[i] * p.mass[i]),
+                    inv_skin_sq: 1.0 / (skins[i] * skins[i]),
                 }
             }
         });
@@ -957,6 +1104,11 @@ impl Simulation {
     /// Rebuilds ghosts and lists from the positions of the last build (restore): the
     /// lists are then those the saved run had, and nothing in the state changes.
     fn rebuild_lists_as_saved(&mut self) {
+        // (the list skins of the saved build, from its list of fast particles)
+        if self.restored_fast.is_none() {
+            self.restored_fast = Some(Vec::new());
+        }
+        self.s_max = self.build_s_max();
         let halo = self.halo();
         let p = &mut self.particles;
         p.clear_ghosts();
@@ -968,8 +1120,15 @@ impl Simulation {
             d.exchange_ghosts(p, halo);
         }
         build_periodic_ghosts(p, dom.lo, dom.hi, dom.periodic, halo);
-        self.neighbor
-            .build(p, self.r_max, self.config.contacts.n_types);
+        self.list_skins();
+        self.restored_fast = None;
+        let p = &mut self.particles;
+        self.neighbor.build(
+            p,
+            &self.list_radius,
+            self.l_max,
+            self.config.contacts.n_types,
+        );
         self.neighbor.builds -= 1;
         p.x[..n].copy_from_slice(&current);
         if let Some(d) = &mut self.decomp {
@@ -1122,7 +1281,6 @@ impl Simulation {
             crate::shared::resize_roomy(&mut self.movers, n, 0);
         }
         let movers = SharedMut::new(&mut self.movers[..if then { n } else { 0 }]);
-        let half_sq = crate::skin_check::mover_threshold_sq(self.config.skin);
         crate::awake::map_into(nchunks, &mut self.chunk_ends, ChunkEnd::default(), |c| {
             let r = chunk(c, n);
             let mut end = ChunkEnd::default();
@@ -1190,7 +1348,6 @@ impl Simulation {
                         x,
                         v,
                         w,
-                        half_sq,
                         m,
                     );
                 }
@@ -1327,15 +1484,12 @@ fn initial_integrate_chunk(
     x: &mut [Vec3],
     v: &mut [Vec3],
     w: &mut [Vec3],
-    half_sq: f64,
     movers: &mut [u32],
 ) -> (f64, u32) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe {
-            initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w, half_sq, movers)
-        };
+        return unsafe { initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w, movers) };
     }
     let mut moved: f64 = 0.0;
     let mut count = 0;
@@ -1352,11 +1506,11 @@ fn initial_integrate_chunk(
             w[k][a] += dtirotate * t[k][a];
         }
         let d = [x[k][0] - xb[k][0], x[k][1] - xb[k][1], x[k][2] - xb[k][2]];
-        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let d2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * kick[k].inv_skin_sq;
         moved = moved.max(d2);
         // (every index written, kept by the count: a NaN displacement is a mover)
         movers[count] = k as u32;
-        count += (d2 >= half_sq || d2.is_nan()) as usize;
+        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
     }
     (moved, count as u32)
 }
@@ -1379,7 +1533,6 @@ unsafe fn initial_integrate_avx2(
     x: &mut [Vec3],
     v: &mut [Vec3],
     w: &mut [Vec3],
-    half_sq: f64,
     movers: &mut [u32],
 ) -> (f64, u32) {
     use crate::simd::{load3, store3};
@@ -1425,11 +1578,11 @@ unsafe fn initial_integrate_avx2(
             _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
             _mm256_extractf128_pd::<1>(dd),
         );
-        let d2 = _mm_cvtsd_f64(s);
+        let d2 = _mm_cvtsd_f64(s) * kick[k].inv_skin_sq;
         moved = moved.max(d2);
         // (every index written, kept by the count: a NaN displacement is a mover)
         movers[count] = k as u32;
-        count += (d2 >= half_sq || d2.is_nan()) as usize;
+        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
     }
     (moved, count as u32)
 }
@@ -1801,6 +1954,7 @@ fn encode_state(st: &EngineState, nw: usize) -> Vec<u8> {
             w.u64(id);
             w.vec3(h);
         }
+        w.u32(st.fast[k] as u32);
     }
     w.0
 }
@@ -1815,6 +1969,7 @@ fn decode_state(b: &[u8], nw: usize, like: &EngineState) -> EngineState {
         x_at_build: Vec::with_capacity(n),
         wall_history: Vec::with_capacity(n * nw),
         pair_history: Vec::with_capacity(n),
+        fast: Vec::with_capacity(n),
         ..like.clone_header()
     };
     for _ in 0..n {
@@ -1828,8 +1983,19 @@ fn decode_state(b: &[u8], nw: usize, like: &EngineState) -> EngineState {
         let m = r.u32() as usize;
         st.pair_history
             .push((0..m).map(|_| (r.u64(), r.vec3())).collect());
+        st.fast.push(r.u32() != 0);
     }
     st
+}
+
+/// The ids of a state's particles listed with the fast skin, sorted.
+fn fast_ids(state: &EngineState) -> Vec<u64> {
+    let mut ids: Vec<u64> = (0..state.particles.len().min(state.fast.len()))
+        .filter(|&k| state.fast[k])
+        .map(|k| state.particles[k].id)
+        .collect();
+    ids.sort_unstable();
+    ids
 }
 
 impl EngineState {
@@ -1844,6 +2010,7 @@ impl EngineState {
             pair_history: Vec::new(),
             counters: self.counters,
             builds: self.builds,
+            fast: Vec::new(),
         }
     }
 }

@@ -53,24 +53,38 @@ pub const FAR_SKINS: f64 = 2.0;
 /// Relative margin taken off the skin in the comparisons, against rounding.
 const MARGIN: f64 = 1.0 - 1e-9;
 
-/// How far beyond the box's periodic faces and a process's slab the ghosts must reach for
-/// radius `r_max`, skin `skin` and rule `check`: the interaction range `2 r_max + skin` for
-/// LAMMPS' rule; for the relative rule, whose particles may move `FAR_SKINS` skins, every
-/// particle that can touch a local before the next build (its separation at the build
-/// below `2 r_max + 2 FAR_SKINS skin`), so that the check's searches see all of them. The
-/// ghosts beyond the interaction range have no pairs.
-pub fn ghost_halo(r_max: f64, skin: f64, check: NeighborCheck) -> f64 {
-    match check {
-        NeighborCheck::Lammps => 2.0 * r_max + skin,
-        NeighborCheck::Relative => 2.0 * r_max + candidate_reach(skin),
-    }
+/// The list skin of a fast particle under [`NeighborCheck::Relative`], in skins: a
+/// particle that moves half a skin in fewer than 8 steps at a build ([`is_fast`]) is
+/// listed with every slot within `R_i + R_j + (s_i + s_j) / 2` (each particle's own skin
+/// `s_i`: the skin, or this many skins for a fast one), becomes a mover at half its own
+/// skin and may move [`FAR_SKINS`] of its own skins before a rebuild. The grains falling
+/// from a pour then keep their lists until they land.
+pub const FAST_SKINS: f64 = 3.0;
+
+/// Whether a particle of velocity `v` gets the fast list skin: it moves half the skin
+/// `skin` in fewer than 8 steps of `dt`.
+#[inline]
+pub fn is_fast(v: Vec3, dt: f64, skin: f64) -> bool {
+    let step = skin / 128.0;
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) * (dt * dt) >= step * step
 }
 
-/// The squared displacement from which a particle is a mover, for skin `skin`: half the
-/// skin, less a margin against rounding.
-pub fn mover_threshold_sq(skin: f64) -> f64 {
-    let s = skin * MARGIN;
-    0.25 * s * s
+/// The squared displacement, in units of the particle's own skin squared, from which a
+/// particle is a mover: a quarter, less a margin against rounding.
+pub const MOVER_NORM: f64 = 0.25 * MARGIN * MARGIN;
+
+/// How far beyond the box's periodic faces and a process's slab the ghosts must reach for
+/// radius `r_max`, the largest list skin of the build `s_max` (the skin under LAMMPS'
+/// rule) and rule `check`: the interaction range `2 r_max + s_max` for LAMMPS' rule; for
+/// the relative rule, whose particles may move `FAR_SKINS` of their skins, every particle
+/// that can touch a local before the next build (its separation at the build below
+/// `2 r_max + 2 FAR_SKINS s_max`), so that the check's searches see all of them. The
+/// ghosts beyond the interaction range have no pairs.
+pub fn ghost_halo(r_max: f64, s_max: f64, check: NeighborCheck) -> f64 {
+    match check {
+        NeighborCheck::Lammps => 2.0 * r_max + s_max,
+        NeighborCheck::Relative => 2.0 * r_max + 2.0 * FAR_SKINS * s_max,
+    }
 }
 
 /// `a < b`, false when either is NaN (a NaN displacement rebuilds).
@@ -114,9 +128,10 @@ struct MoverCache {
 
 const NOT_YET: (u32, u32) = (u32::MAX, 0);
 
-/// The sum of two displacements below the cap, which the candidates of a mover cover.
-fn candidate_reach(skin: f64) -> f64 {
-    2.0 * FAR_SKINS * skin
+/// The sum of two displacements below their caps, which the candidates of a mover of
+/// list skin `s_i` cover (the other's skin at most `s_max`).
+fn candidate_reach(s_i: f64, s_max: f64) -> f64 {
+    FAR_SKINS * (s_i + s_max)
 }
 
 impl SkinCheck {
@@ -149,12 +164,13 @@ impl SkinCheck {
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
-    /// positions `x` (`x_build` at the build), their movers (the locals that moved by
-    /// [`mover_threshold_sq`] or more, or by NaN) listed chunk by chunk in `movers`
-    /// (chunks of [`crate::neighbor::CHUNK`]: chunk `c`'s `chunk_moved[c].1` movers, as
-    /// indices within the chunk, from `movers[c * CHUNK]` on), the largest squared
-    /// displacement of all particles `moved` (over all processes), and a `skin`. A mover
-    /// is searched once per build: `search(i, reach, out)` must
+    /// positions `x` (`x_build` at the build), their list skins `skins` and the largest
+    /// of all processes `s_max`, their movers (the locals whose squared displacement over
+    /// their skin squared is [`MOVER_NORM`] or more, or NaN) listed chunk by chunk in
+    /// `movers` (chunks of [`crate::neighbor::CHUNK`]: chunk `c`'s `chunk_moved[c].1`
+    /// movers, as indices within the chunk, from `movers[c * CHUNK]` on), and the largest
+    /// squared displacement over skin squared of all particles `moved` (over all
+    /// processes). A mover is searched once per build: `search(i, reach, out)` must
     /// append the slots within `R_i + R_j + reach` of local `i` at the build that its row
     /// does not hold ([`crate::neighbor::NeighborList::unlisted_near`]), and
     /// `touches(i, slots)` tell whether `i` touches one of them now
@@ -168,14 +184,15 @@ impl SkinCheck {
         movers: &[u32],
         chunk_moved: &[(f64, u32)],
         moved: f64,
-        skin: f64,
+        skins: &[f64],
+        s_max: f64,
         comm: Option<&dyn Comm>,
         search: &(dyn Fn(usize, f64, &mut Vec<u32>) + Sync),
         touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
     ) -> bool {
         let t0 = std::time::Instant::now();
-        let s = skin * MARGIN;
-        let hold = if !below(moved, FAR_SKINS * FAR_SKINS * s * s) {
+        let far = FAR_SKINS * FAR_SKINS * MARGIN * MARGIN;
+        let hold = if !below(moved, far) {
             self.failed_far += 1;
             false
         } else {
@@ -184,7 +201,6 @@ impl SkinCheck {
                 tested: AtomicU64::new(0),
                 searched: AtomicU64::new(0),
             };
-            let reach = candidate_reach(skin);
             let chunks = x.len().div_ceil(crate::neighbor::CHUNK);
             let hold = movers_hold(
                 x,
@@ -193,7 +209,7 @@ impl SkinCheck {
                 chunk_moved,
                 &mut self.caches[..chunks],
                 &counts,
-                &|i, out| search(i, reach, out),
+                &|i, out| search(i, candidate_reach(skins[i], s_max), out),
                 touches,
             );
             self.tested += counts.tested.into_inner();
@@ -283,9 +299,9 @@ mod tests {
                 let mut count = 0;
                 let mut most = 0.0f64;
                 for i in crate::neighbor::chunk(c, n) {
-                    let d2 = x[i][0] * x[i][0] + x[i][1] * x[i][1];
+                    let d2 = (x[i][0] * x[i][0] + x[i][1] * x[i][1]) / (0.1 * 0.1);
                     most = most.max(d2);
-                    if d2 >= mover_threshold_sq(0.1) || d2.is_nan() {
+                    if d2 >= MOVER_NORM || d2.is_nan() {
                         movers[c * C + count] = (i - c * C) as u32;
                         count += 1;
                     }
@@ -321,16 +337,17 @@ mod tests {
         };
         let mut ck = SkinCheck::default();
         ck.at_build(n);
-        let m2 = 0.06 * 0.06;
-        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
-        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
+        let m2 = 0.36;
+        let skins = vec![0.1; n];
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &never));
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &never));
         let mut got = asked.lock().unwrap().clone();
         got.sort_unstable();
         assert_eq!(got, movers, "searched once each");
         assert_eq!((ck.tested, ck.searched), (6, 3));
         // the one in the middle chunk touches its candidate
         let middle = |i: usize, _: &[u32]| i == C + 1;
-        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &middle));
+        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &middle));
         // below half a skin nobody is tested
         for &m in &movers {
             x[m][1] = 0.04;
@@ -338,26 +355,16 @@ mod tests {
         let (list, chunks) = movers_of(&x);
         assert!(chunks.iter().all(|c| c.1 == 0));
         let none = |_: usize, _: &[u32]| -> bool { panic!("tested") };
-        let m2 = 0.04 * 0.04;
-        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &none));
+        let m2 = 0.16;
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &none));
         // two skins: rebuild without testing
-        assert!(!ck.lists_hold(
-            &x,
-            &xb,
-            &list,
-            &chunks,
-            0.2 * 0.2,
-            0.1,
-            None,
-            &search,
-            &none
-        ));
+        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, 4.0, &skins, 0.1, None, &search, &none));
         assert_eq!(ck.failed_far, 1);
         // a NaN displacement fails
         x[7][0] = f64::NAN;
         let (list, chunks) = movers_of(&x);
         assert_eq!(chunks[0].1, 1);
-        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, 0.1, None, &search, &never));
+        assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &never));
         assert_eq!((ck.checks, ck.kept), (6, 3));
         // a build forgets the candidates
         asked.lock().unwrap().clear();
@@ -367,17 +374,7 @@ mod tests {
         }
         x[7][0] = 0.0;
         let (list, chunks) = movers_of(&x);
-        assert!(ck.lists_hold(
-            &x,
-            &xb,
-            &list,
-            &chunks,
-            0.06 * 0.06,
-            0.1,
-            None,
-            &search,
-            &never
-        ));
+        assert!(ck.lists_hold(&x, &xb, &list, &chunks, 0.36, &skins, 0.1, None, &search, &never));
         assert_eq!(asked.lock().unwrap().len(), 3);
     }
 }

@@ -143,6 +143,34 @@ fn every_contact_is_listed_under_both_rules() {
     assert!(relative_builds < lammps_builds);
 }
 
+/// The fast grains' list skins belong to the state: a run saved while the stream flies
+/// (particles listed with the fast skin) and restored continues bit for bit; restored
+/// without them, it does not.
+#[test]
+fn a_restore_rebuilds_the_fast_grains_lists_as_saved() {
+    let mut sim = stream(NeighborCheck::Relative);
+    sim.run(150);
+    let saved = sim.state();
+    assert!(saved.fast.iter().any(|&f| f), "fast particles at the save");
+    let mut again = Simulation::from_state(sim.config.clone(), &saved);
+    for _ in 0..300 {
+        sim.step();
+        again.step();
+    }
+    assert_eq!(sim.checksum(), again.checksum());
+    assert_eq!(sim.neighbor.builds, again.neighbor.builds);
+    // without the saved skins the restored lists differ, and so does the schedule
+    let mut plain = saved.clone();
+    plain.fast.clear();
+    let mut other = Simulation::from_state(sim.config.clone(), &plain);
+    other.run(300);
+    assert_ne!(
+        sim.checksum(),
+        other.checksum(),
+        "the saved skins were not needed"
+    );
+}
+
 /// Full rows by brute force: every pair within `R_i + R_j + skin` (minimum image), by id.
 fn full_rows(sim: &Simulation) -> std::collections::BTreeMap<u64, Vec<u64>> {
     let p = &sim.particles;
@@ -219,13 +247,14 @@ fn rows_that_overflow_their_window_are_complete() {
     }
 }
 
-/// Two spheres on either side of a periodic face, 0.116 cm apart across it at the build
-/// (beyond the interaction range `2 R + skin` = 0.11 cm, so not listed), one at rest 0.115
-/// cm from its face (farther than that range), the other 0.001 cm from its face moving
-/// towards it at 100 cm/s: they touch after it moved 1.6 skins, before two. Only the moving
-/// one is searched by the relative rule, and only a ghost reaching beyond the interaction
-/// range (the resting one's periodic image) shows it the contact; the contact must be
-/// listed from its first step.
+/// Two spheres on either side of a periodic face, 0.130 cm apart across it at the build
+/// (beyond the interaction range `2 R + skin` = 0.11 cm, and beyond the moving one's list
+/// range with its fast skin, `2 R + (3 + 1) skin / 2` = 0.12 cm, so not listed), one at
+/// rest 0.129 cm from its face (farther than the interaction range), the other 0.001 cm
+/// from its face moving towards it at 100 cm/s: they touch after it moved 3 skins (0.03
+/// cm), before its cap of 6 (two of its own skins). Only the moving one is searched, and
+/// only a ghost reaching beyond the interaction range (the resting one's periodic image)
+/// shows it the contact; the contact must be listed from its first step.
 #[test]
 fn a_contact_across_a_periodic_face_beyond_the_interaction_range_is_listed() {
     let domain = Domain {
@@ -248,7 +277,7 @@ fn a_contact_across_a_periodic_face_beyond_the_interaction_range_is_listed() {
         omega: [0.0; 3],
         frozen: false,
     };
-    let parts = [sphere(1, 0.999, 100.0), sphere(2, 0.115, 0.0)];
+    let parts = [sphere(1, 0.999, 100.0), sphere(2, 0.129, 0.0)];
     for check in [NeighborCheck::Relative, NeighborCheck::Lammps] {
         let mut c = cfg.clone();
         c.neighbor_check = check;
