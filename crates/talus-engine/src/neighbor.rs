@@ -286,6 +286,7 @@ impl NeighborList {
     unlisted_near_for!(unlisted_near_avx2, "avx2", Scan::Avx2);
 
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn unlisted_near_with(
         &self,
         p: &Particles,
