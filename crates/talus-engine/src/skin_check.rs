@@ -8,28 +8,36 @@
 //!
 //! * [`NeighborCheck::Lammps`] rebuilds as soon as any particle has moved more than `s / 2`
 //!   (LAMMPS `neigh_modify check yes`).
-//! * [`NeighborCheck::Relative`] rebuilds when a contact is missing from the lists. Only
-//!   the particles that moved `s / 2` or more since the build (the movers, a few percent
-//!   of a flowing heap) can have one: every pair of two others is in the lists or apart,
-//!   as above. The lists are also rebuilt once some particle has moved [`FAR_SKINS`]
-//!   skins, so that every pair that can touch before the next build was within
-//!   `R_i + R_j + 2 FAR_SKINS s` at the build. The first time a particle is a mover since
-//!   the build, the slots within that reach of it then and not in its row are collected
-//!   ([`crate::neighbor::NeighborList::unlisted_near`], on the grid of the build); at
-//!   every check each mover is tested against its collected slots at the positions now,
-//!   by the pair kernel's contact test ([`crate::neighbor::NeighborList::touches_any`]).
-//!   The ghosts reach as far beyond the box's periodic faces and a process's slab
-//!   ([`ghost_halo`]), so that each process sees every particle that can touch its locals.
-//!   A stream of particles moving alike, or a heap's flowing layer sheared by less than a
-//!   skin between neighbours, then keeps its lists until a contact is actually missed.
+//! * [`NeighborCheck::Relative`] rebuilds when a contact is missing from the lists. Each
+//!   particle has its own list skin `s_i` for the build: the skin, or [`FAST_SKINS`] skins
+//!   for a particle moving fast at the build ([`is_fast`]; not at builds forced by
+//!   insertions or deletions), and a pair is listed when its separation is below
+//!   `R_i + R_j + (s_i + s_j) / 2`, so that a pair left out can touch only once one of the
+//!   two has moved half its own skin. Only those particles (the movers) can have a
+//!   missing contact: every pair of two others is in the lists or apart. The lists are
+//!   also rebuilt once some particle has moved [`FAR_SKINS`] of its own skins, so that
+//!   every pair that can touch before the next build was within
+//!   `R_i + R_j + FAR_SKINS (s_i + s_j)` at the build. The first time a particle is a
+//!   mover since the build, the slots within that reach of it then and not in its row are
+//!   collected ([`crate::neighbor::NeighborList::unlisted_near`], on the grid of the
+//!   build); at every check each mover is tested against its collected slots at the
+//!   positions now, by the pair kernel's contact test
+//!   ([`crate::neighbor::NeighborList::touches_any`]). The ghosts reach as far beyond the
+//!   box's periodic faces and a process's slab ([`ghost_halo`], for the build's largest
+//!   skin), so that each process sees every particle that can touch its locals. A stream
+//!   of particles moving alike, or a heap's flowing layer sheared by less than a skin
+//!   between neighbours, then keeps its lists until a contact is actually missed, and the
+//!   grains falling onto a heap with their larger skins until they land.
 //!
 //! Both rules hold every contact, so forces do not depend on the rule; positions are
 //! wrapped into a periodic box and particles inserted, deleted or sorted at builds only,
 //! so the bits of a run do follow the schedule of its builds. The decision is a function
-//! of the positions of all particles only (a contact missed is one whatever the order of
-//! the search, and with several processes each searches its own movers against its locals
-//! and ghosts), so it does not depend on the number of threads or processes.
-
+//! of the positions and velocities of all particles only (a contact missed is one
+//! whatever the order of the search, and with several processes each searches its own
+//! movers against its locals and ghosts, which carry their velocities), so it does not
+//! depend on the number of threads or processes. The skins of a build are part of the
+//! saved state (`EngineState::fast`), so that a restore rebuilds the lists of the saved
+//! build.
 use crate::comm::Comm;
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
