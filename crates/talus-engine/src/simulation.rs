@@ -635,12 +635,15 @@ impl Simulation {
             pair_history: order.iter().map(|&s| rows[s as usize].clone()).collect(),
             counters: self.counters,
             builds: self.neighbor.builds,
+            // (a restored simulation whose lists are not rebuilt yet keeps the saved list)
             fast: order
                 .iter()
-                .map(|&s| {
-                    self.skins
+                .map(|&s| match &self.restored_fast {
+                    Some(ids) => ids.binary_search(&p.id[s as usize]).is_ok(),
+                    None => self
+                        .skins
                         .get(s as usize)
-                        .is_some_and(|&k| k > self.config.skin)
+                        .is_some_and(|&k| k > self.config.skin),
                 })
                 .collect(),
         }
@@ -1004,16 +1007,18 @@ impl Simulation {
                 p.push(&q);
             }
         }
-        // the list skins of this build set how far the ghosts reach
+        // the list skins of this build set how far the ghosts reach; the slabs hold the
+        // reach of the largest skin any build may choose (ghosts come from neighbours only)
         self.s_max = self.build_s_max();
         let halo = self.halo();
+        let widest = ghost_halo(self.r_max, self.fast_skin(), self.rebuild_rule()) * (1.0 + 1e-9);
         let p = &mut self.particles;
         let dom = &self.config.domain;
         let cutoff = 2.0 * self.r_max + self.config.skin;
         if let Some(d) = &mut self.decomp {
             #[allow(clippy::manual_is_multiple_of)]
             if self.neighbor.builds % d.balance_every == 0 {
-                d.balance(p, Self::min_slab(halo));
+                d.balance(p, Self::min_slab(widest));
             }
             d.migrate(p, &mut self.neighbor);
         }
