@@ -216,7 +216,8 @@ pub struct Simulation {
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
     /// Per chunk of locals at the last initial integration: the largest squared
-    /// displacement since the build and the number of movers (`skin_check`).
+    /// displacement since the build in units of each particle's list skin squared, and
+    /// the number of movers (`skin_check`).
     chunk_moved: Vec<(f64, u32)>,
     /// The movers of each chunk (indices within the chunk), from the chunk's first slot.
     movers: Vec<u32>,
@@ -252,9 +253,6 @@ pub struct Simulation {
     /// After a restore, until its lists are rebuilt: the ids listed with the fast skin at
     /// the saved build (sorted).
     restored_fast: Option<Vec<u64>>,
-    /// The coming build was forced (insertions, deletions, a request, or a non-finite
-    /// displacement) on some process: no fast skins.
-    forced_build: bool,
     /// The counts of [`NeighborCheck::Relative`]'s checks.
     pub skin_check: SkinCheck,
     /// Force of each wall on each local touching it in the last force evaluation
@@ -315,7 +313,6 @@ impl Simulation {
             list_radius: Vec::new(),
             l_max: 0.0,
             restored_fast: None,
-            forced_build: false,
             skin_check: SkinCheck::default(),
             wall_force: Vec::new(),
             wall_force_fresh: false,
@@ -426,10 +423,13 @@ impl Simulation {
         }
     }
 
-    /// The largest list skin of this build over all processes (before the ghosts are made).
-    fn build_s_max(&self) -> f64 {
+    /// The largest list skin of this build over all processes (before the ghosts are made);
+    /// `forced`: the build was forced on some process (insertions, deletions, a request,
+    /// a non-finite displacement), which lists every particle with the skin. A restore
+    /// takes the saved build's skins.
+    fn build_s_max(&self, forced: bool) -> f64 {
         let (skin, fast) = (self.config.skin, self.fast_skin());
-        if fast == skin || (self.forced_build && self.restored_fast.is_none()) {
+        if fast == skin || (forced && self.restored_fast.is_none()) {
             return skin;
         }
         let any = match &self.restored_fast {
@@ -474,8 +474,8 @@ impl Simulation {
             } else {
                 skin
             };
-            let r = self.particles.radius[s];
-            lr[s] = if si == skin { r } else { r + 0.5 * (si - skin) };
+            // (`r + 0` is `r`: the skin's particles keep their radius exactly)
+            lr[s] = self.particles.radius[s] + 0.5 * (si - skin);
             l_max = l_max.max(lr[s]);
             if s < n {
                 sk[s] = si;
@@ -687,7 +687,7 @@ impl Simulation {
             self.restored = false;
             return;
         }
-        self.rebuild();
+        self.rebuild(false);
         let t1 = self.timers.lap(Phase::Neighbor, t0);
         self.compute_forces(false, false, false, t1);
         self.ready = true;
@@ -709,11 +709,7 @@ impl Simulation {
         }
         let t0 = Instant::now();
         let moved = if std::mem::take(&mut self.pre_integrated) {
-            let n = self.particles.n_local;
-            self.chunk_moved[..n.div_ceil(CHUNK)]
-                .iter()
-                .map(|m| m.0)
-                .fold(0.0, f64::max)
+            self.largest_moved()
         } else {
             self.initial_integrate()
         };
@@ -731,10 +727,6 @@ impl Simulation {
         }
         // (displacements in units of each particle's own list skin: a quarter is half of it)
         let mut want = moved > 0.25;
-        // a build forced on any process (insertions, deletions, a request) lists every
-        // particle with the skin: the next forced one may come before long-lived lists
-        // would pay for their pairs (a pour inserts every few steps)
-        self.forced_build = !moved.is_finite();
         let mut t1 = t1;
         let mut ghosts_moved = false;
         if want && moved.is_finite() && self.rebuild_rule() == NeighborCheck::Relative {
@@ -768,7 +760,10 @@ impl Simulation {
             self.take_comm_time(Phase::Neighbor);
         }
         let t2 = if want {
-            self.rebuild();
+            // a build forced on any process lists every particle with the skin: the next
+            // forced one may come before long-lived lists would pay for their pairs (a pour
+            // inserts every few steps)
+            self.rebuild(!moved.is_finite());
             let t = self.timers.lap(Phase::Neighbor, t1);
             self.take_comm_time(Phase::Neighbor);
             t
@@ -873,8 +868,17 @@ impl Simulation {
         None
     }
 
-    /// Half-kick and drift of the locals; returns the largest squared displacement since
-    /// the last neighbour build.
+    /// The largest displacement since the last build over the chunks of the last initial
+    /// integration (`chunk_moved`), squared and in units of each particle's list skin.
+    fn largest_moved(&self) -> f64 {
+        let n = self.particles.n_local;
+        self.chunk_moved[..n.div_ceil(CHUNK)]
+            .iter()
+            .map(|m| m.0)
+            .fold(0.0, f64::max)
+    }
+
+    /// Half-kick and drift of the locals; returns [`Simulation::largest_moved`].
     fn initial_integrate(&mut self) -> f64 {
         let dt = self.config.dt;
         let n = self.particles.n_local;
@@ -912,14 +916,12 @@ impl Simulation {
                 m,
             )
         });
-        self.chunk_moved[..nchunks]
-            .iter()
-            .map(|m| m.0)
-            .fold(0.0, f64::max)
+        self.largest_moved()
     }
 
-    /// Wraps, deletes, inserts, sorts, builds ghosts and lists.
-    fn rebuild(&mut self) {
+    /// Wraps, deletes, inserts, sorts, builds ghosts and lists (`forced`: see
+    /// [`Simulation::build_s_max`]).
+    fn rebuild(&mut self, forced: bool) {
         // (a restored simulation builds its first lists in rebuild_lists_as_saved, from the
         // histories it installed; every build here retires the rows of the one before)
         self.neighbor.retire_rows(&mut self.particles);
@@ -1009,7 +1011,7 @@ impl Simulation {
         }
         // the list skins of this build set how far the ghosts reach; the slabs hold the
         // reach of the largest skin any build may choose (ghosts come from neighbours only)
-        self.s_max = self.build_s_max();
+        self.s_max = self.build_s_max(forced);
         let halo = self.halo();
         let widest = ghost_halo(self.r_max, self.fast_skin(), self.rebuild_rule()) * (1.0 + 1e-9);
         let p = &mut self.particles;
@@ -1110,10 +1112,11 @@ impl Simulation {
     /// lists are then those the saved run had, and nothing in the state changes.
     fn rebuild_lists_as_saved(&mut self) {
         // (the list skins of the saved build, from its list of fast particles)
-        if self.restored_fast.is_none() {
-            self.restored_fast = Some(Vec::new());
-        }
-        self.s_max = self.build_s_max();
+        assert!(
+            self.restored_fast.is_some(),
+            "restored without the saved skins"
+        );
+        self.s_max = self.build_s_max(false);
         let halo = self.halo();
         let p = &mut self.particles;
         p.clear_ghosts();
