@@ -349,7 +349,7 @@ impl NeighborList {
         };
         // (runs of a few cells, scanned in pieces that fit the buffer)
         const PIECE: usize = 60;
-        let mut hits = [0u32; PIECE + 4];
+        let mut hits = [0u32; PIECE + SCAN_SPARE];
         for z in z0c..=z1c {
             for y in y0c..=y1c {
                 let row = (z * dims[1] + y) * dims[0];
@@ -972,8 +972,8 @@ fn full_rows_chunk(
                     grid.cell_start[c0] as usize,
                     grid.cell_start[c1 + 1] as usize,
                 );
-                // (four spare entries for the vector scan's compress-stores)
-                if buf.hits.len() < hits + (s1 - s0) + 4 {
+                // (spare entries for the vector scans' compressed stores)
+                if buf.hits.len() < hits + (s1 - s0) + SCAN_SPARE {
                     resize_roomy(&mut buf.hits, hits + (s1 - s0) + 64, 0);
                 }
                 // SAFETY: the features checked by the caller; room for the hits reserved
@@ -1006,6 +1006,10 @@ fn full_rows_chunk(
     buf.totals = (len as u32, buf.higher.iter().sum());
 }
 
+/// Entries past the hits that the vector candidate tests may write (the AVX-512 test
+/// stores eight indices a group).
+const SCAN_SPARE: usize = 8;
+
 /// The squared cut-off's relative margin of the candidate test.
 const CUT_MARGIN: f64 = 1.0 + 1e-12;
 
@@ -1014,7 +1018,8 @@ const CUT_MARGIN: f64 = 1.0 + 1e-12;
 /// `hits[n]` on, in order. Returns the new hit count.
 ///
 /// # Safety
-/// The CPU must have `scan`'s features; `hits` must have room for `n + (s1 - s0) + 4`
+/// The CPU must have `scan`'s features; `hits` must have room for
+/// `n + (s1 - s0) + SCAN_SPARE`
 /// entries; `s1 <= ` the number of binned slots.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -1112,7 +1117,8 @@ unsafe fn scan_avx2(
 /// is read) and the hits' indices compress-stored from the comparison's mask.
 ///
 /// # Safety
-/// AVX-512 F and VL; `hits` must have room for `n + (s1 - s0)` entries; `s1 <= ` the
+/// AVX-512 F and VL; `hits` must have room for `n + (s1 - s0) + SCAN_SPARE` entries
+/// (each group of eight stores eight indices, the hits first); `s1 <= ` the
 /// number of binned slots.
 #[cfg(target_arch = "x86_64")]
 #[inline]
@@ -1129,7 +1135,7 @@ unsafe fn scan_avx512(
     mut n: usize,
 ) -> usize {
     use std::arch::x86_64::*;
-    debug_assert!(hits.len() >= n + (s1 - s0) && b.x.len() >= s1);
+    debug_assert!(hits.len() >= n + (s1 - s0) + SCAN_SPARE && b.x.len() >= s1);
     let (x, y, z) = (
         _mm512_set1_pd(xi[0]),
         _mm512_set1_pd(xi[1]),
@@ -1162,7 +1168,12 @@ unsafe fn scan_avx512(
             _mm512_mul_pd(_mm512_mul_pd(cut, cut), margin),
         );
         let idx = _mm256_add_epi32(_mm256_set1_epi32(k as i32), lanes);
-        _mm256_mask_compressstoreu_epi32(hits.as_mut_ptr().add(n) as *mut _, hit, idx);
+        // (compressed in a register and stored whole: a compress-store to memory is
+        // several times slower)
+        _mm256_storeu_si256(
+            hits.as_mut_ptr().add(n) as *mut __m256i,
+            _mm256_maskz_compress_epi32(hit, idx),
+        );
         n += hit.count_ones() as usize;
         k += 8;
     }
