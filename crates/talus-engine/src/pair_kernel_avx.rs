@@ -121,6 +121,7 @@ simd_fn! {
         out: &mut Sums,
     ) -> usize {
         let (p, table, rows) = (c.p, c.table, c.rows);
+        let p0 = rows.pair_start[c.first] as usize;
         // One law for every pair of types (the usual case): its coefficients are broadcast
         // once, and no pair's law is looked up.
         let len = t.q.len();
@@ -195,6 +196,9 @@ simd_fn! {
                     let q = *t.q.get_unchecked(l) as usize;
                     let pp = *rows.partner_pos.get_unchecked(q) as usize;
                     _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
+                    // the pairs' own records, first read here (pass 1 reads others)
+                    _mm_prefetch::<_MM_HINT_T0>(rows.statics.as_ptr().add(q) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(out.hist.as_ptr().add(q - p0) as *const i8);
                 }
             }
             let mb = if both { m + 4 } else { m };
