@@ -114,6 +114,40 @@ fn sort_row(row: &mut [(u64, u32)], scratch: &mut Vec<(u64, u32)>) {
     }
 }
 
+/// [`sort_row`] for rows of up to sixteen entries with AVX-512: each entry's rank is the
+/// count of the row's ids below its own, two masked compares of all sixteen at once
+/// (the same order: ids of a row are distinct).
+///
+/// # Safety
+/// AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl")]
+unsafe fn sort_row_avx512(row: &mut [(u64, u32)], scratch: &mut Vec<(u64, u32)>) {
+    use std::arch::x86_64::*;
+    let n = row.len();
+    if !(2..=16).contains(&n) {
+        return sort_row(row, scratch);
+    }
+    // (padding above every id: it is never below a key)
+    let mut ids = [u64::MAX; 16];
+    for (d, e) in ids.iter_mut().zip(row.iter()) {
+        *d = e.0;
+    }
+    scratch.clear();
+    if scratch.capacity() < 16 {
+        scratch.reserve(16);
+    }
+    scratch.extend_from_slice(row);
+    let lo = _mm512_loadu_si512(ids.as_ptr() as *const _);
+    let hi = _mm512_loadu_si512(ids.as_ptr().add(8) as *const _);
+    for (a, &id) in ids[..n].iter().enumerate() {
+        let key = _mm512_set1_epi64(id as i64);
+        let rank = _mm512_cmplt_epu64_mask(lo, key).count_ones()
+            + _mm512_cmplt_epu64_mask(hi, key).count_ones();
+        row[rank as usize] = *scratch.get_unchecked(a);
+    }
+}
+
 /// The neighbour lists and pair states.
 #[derive(Default, Debug)]
 pub struct NeighborList {
@@ -996,7 +1030,12 @@ fn full_rows_chunk(
             win[len] = (idj, j as u32);
             len += keep as usize;
         }
-        sort_row(&mut win[start..len], &mut buf.sort_scratch);
+        match scan {
+            // SAFETY: `Avx512` is chosen only where the CPU has AVX-512 F.
+            #[cfg(target_arch = "x86_64")]
+            Scan::Avx512 => unsafe { sort_row_avx512(&mut win[start..len], &mut buf.sort_scratch) },
+            _ => sort_row(&mut win[start..len], &mut buf.sort_scratch),
+        }
         let row = &win[start..len];
         buf.counts.push(row.len() as u32);
         // the owned pairs: the tail of partners with higher ids
@@ -1405,6 +1444,52 @@ pub fn build_periodic_ghosts(
                 let mut sh = p.shift[s];
                 sh[a] -= l;
                 p.push_ghost(s, sh);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The AVX-512 rank sort orders rows of every length as the scalar sort does (ids of
+    /// a row are distinct; their slots ride along).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_row_sort_is_the_scalar_sort() {
+        if !(is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl")) {
+            return;
+        }
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut scratch = Vec::new();
+        for len in 0..=20usize {
+            for _ in 0..50 {
+                let mut row: Vec<(u64, u32)> = Vec::new();
+                while row.len() < len {
+                    // ids from a small range (close values) or anywhere, kept distinct
+                    let id = if next() % 2 == 0 {
+                        next() % 64
+                    } else {
+                        next() >> 1
+                    };
+                    if !row.iter().any(|e| e.0 == id) {
+                        row.push((id, next() as u32));
+                    }
+                }
+                let mut want = row.clone();
+                want.sort_by_key(|e| e.0);
+                let mut got = row.clone();
+                // SAFETY: the CPU has AVX-512 F and VL (checked above).
+                unsafe { super::sort_row_avx512(&mut got, &mut scratch) };
+                assert_eq!(got, want, "length {len}");
+                let mut scalar = row;
+                super::sort_row(&mut scalar, &mut scratch);
+                assert_eq!(scalar, want, "length {len}");
             }
         }
     }
