@@ -155,10 +155,13 @@ fn help_posted() -> bool {
     if t.is_null() {
         return false;
     }
-    HELPING.fetch_add(1, Ordering::AcqRel);
+    // (sequentially consistent, as the poster's withdrawal below: otherwise each side
+    // could read the other's variable before its own write is seen, the poster then
+    // freeing a loop a helper is entering)
+    HELPING.fetch_add(1, Ordering::SeqCst);
     // (the poster withdraws its loop, then waits for HELPING to fall to 0: a loop still
     // posted after the count was raised stays alive until it is lowered)
-    if POSTED.load(Ordering::Acquire) == t {
+    if POSTED.load(Ordering::SeqCst) == t {
         // SAFETY: see above.
         unsafe { &*t }.work(false);
     }
@@ -210,8 +213,11 @@ pub(crate) fn for_each_index_runs<F: Fn(usize) + Sync>(n: usize, max_run: u64, f
     while posted.done.load(Ordering::Acquire) < n {
         std::hint::spin_loop();
     }
-    POSTED.store(std::ptr::null_mut(), Ordering::Release);
-    while HELPING.load(Ordering::Acquire) > 0 {
+    // (a store then a load of another variable, against the helpers' increment then
+    // load: both sequentially consistent, or the store may still wait in this core's
+    // store buffer when the load runs, see `help_posted`)
+    POSTED.store(std::ptr::null_mut(), Ordering::SeqCst);
+    while HELPING.load(Ordering::SeqCst) > 0 {
         std::hint::spin_loop();
     }
     let panic = posted.panic.into_inner().unwrap_or_else(|e| e.into_inner());
