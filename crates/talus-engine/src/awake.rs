@@ -58,9 +58,11 @@ impl KeepAwake {
                     if ctx.index() == me || s.load(Ordering::Acquire) {
                         return;
                     }
-                    p.fetch_add(1, Ordering::AcqRel);
+                    // (sequentially consistent against the guard's drop, as in
+                    // `help_posted`)
+                    p.fetch_add(1, Ordering::SeqCst);
                     POLLERS.fetch_add(1, Ordering::AcqRel);
-                    while !s.load(Ordering::Acquire) {
+                    while !s.load(Ordering::SeqCst) {
                         if help_posted() {
                             continue;
                         }
@@ -273,9 +275,10 @@ impl Drop for KeepAwake {
     fn drop(&mut self) {
         DEPTH.with(|d| d.set(d.get() - 1));
         if let Some((stop, polling)) = &self.pollers {
-            stop.store(true, Ordering::Release);
-            // the pollers finish the work they took and leave
-            while polling.load(Ordering::Acquire) > 0 {
+            stop.store(true, Ordering::SeqCst);
+            // the pollers finish the work they took and leave (a poller counted after
+            // this load sees the stop at its first look)
+            while polling.load(Ordering::SeqCst) > 0 {
                 std::hint::spin_loop();
             }
         }
