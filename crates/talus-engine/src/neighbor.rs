@@ -26,7 +26,9 @@
 //! one by partner id.
 
 use crate::particles::{Particles, NONE};
-use crate::shared::{cell_index, count_in_parts, reserve_roomy, resize_roomy, SharedMut};
+use crate::shared::{
+    cell_index, count_in_parts, reserve_roomy, reserve_touched, resize_roomy, SharedMut,
+};
 use crate::vec3::{Vec3, ZERO};
 use std::collections::HashMap;
 
@@ -865,6 +867,11 @@ impl NeighborList {
             });
         }
         lap(4, &mut times);
+        // the buffers the next build swaps in (`retire_rows`) get the room of this one's
+        // now: at a first build, set-up, not in the first build of the step loop
+        reserve_touched(&mut self.old_history, self.history.len(), ZERO);
+        reserve_touched(&mut self.old_partner_id, self.partner_id.len(), 0);
+        reserve_touched(&mut self.old_pair_start, self.pair_start.len(), 0);
         self.extra_history.clear();
         self.build_seconds = times;
         self.builds += 1;
