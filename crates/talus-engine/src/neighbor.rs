@@ -44,18 +44,6 @@ pub(crate) fn chunk(c: usize, n: usize) -> std::ops::Range<usize> {
 /// Elements per parallel block of the simple per-element loops.
 pub(crate) const BLOCK: usize = 4096;
 
-/// What the pair kernel needs of a pair that does not change between builds and cannot
-/// read from its two particles' arrays (their radii it reads there). `#[repr(C)]`: the
-/// AVX2 kernel gathers `meff` as `f64` number 0 of a 16-byte record.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[repr(C)]
-pub struct PairStatic {
-    /// Effective mass with LAMMPS' frozen-partner rule.
-    pub meff: f64,
-    /// Index of the pair's law in the contact table (`type_i * n_types + type_j`).
-    pub law: u32,
-}
-
 /// What one pair contributed in the last force evaluation. `#[repr(C)]`: the AVX2 kernels
 /// move it as six consecutive `f64` (force, then torque).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -66,8 +54,6 @@ pub struct PairForce {
     /// Torque vector `t`: the owner gets `-R_owner t`, the partner `-R_partner t`.
     pub torque: Vec3,
 }
-
-const _: () = assert!(std::mem::size_of::<PairStatic>() == 16);
 
 /// One chunk's part of a build: its window of the shared row buffer (offset and room),
 /// its rows' lengths and owned pairs, and scratch.
@@ -194,12 +180,17 @@ pub struct NeighborList {
     pub partner_id: Vec<u64>,
     /// Shear history of each pair.
     pub history: Vec<Vec3>,
-    /// Per-pair constants of the kernel.
-    pub statics: Vec<PairStatic>,
+    /// Per pair: the effective mass, with LAMMPS' frozen-partner rule (what the kernel
+    /// needs of a pair that does not change between builds and that it cannot read from
+    /// the two particles' arrays).
+    pub meff: Vec<f64>,
+    /// Per pair: the index of its law in the contact table (`type_i * n_types + type_j`),
+    /// read only where the table holds more than one law.
+    pub law: Vec<u32>,
     /// Per pair: `(R_i + R_j)^2`, the contact test's bound (same bits as squaring the
-    /// sum in the kernel), kept apart from `statics` so that the test streams 8 bytes.
+    /// sum in the kernel), so that the test streams 8 bytes a pair.
     pub(crate) cut_sq: Vec<f64>,
-    /// Per pair: `PairStatic::ghost`, one byte each for the vector contact test.
+    /// Per pair: whether either slot is a ghost, one byte each for the vector contact test.
     pub(crate) ghost: Vec<bool>,
     /// Per pair: index in `lower_force` of the owner among the partner's lower partners.
     pub partner_pos: Vec<u32>,
@@ -790,7 +781,8 @@ impl NeighborList {
         resize_roomy(&mut self.partner_image, total_pairs, 0);
         resize_roomy(&mut self.partner_id, total_pairs, 0);
         resize_roomy(&mut self.history, total_pairs, ZERO);
-        resize_roomy(&mut self.statics, total_pairs, PairStatic::default());
+        resize_roomy(&mut self.meff, total_pairs, 0.0);
+        resize_roomy(&mut self.law, total_pairs, 0);
         resize_roomy(&mut self.cut_sq, total_pairs, 0.0);
         resize_roomy(&mut self.ghost, total_pairs, false);
         resize_roomy(&mut self.partner_pos, total_pairs, 0);
@@ -816,7 +808,8 @@ impl NeighborList {
                 partner_image: SharedMut::new(&mut self.partner_image),
                 partner_id: SharedMut::new(&mut self.partner_id),
                 history: SharedMut::new(&mut self.history),
-                statics: SharedMut::new(&mut self.statics),
+                meff: SharedMut::new(&mut self.meff),
+                law: SharedMut::new(&mut self.law),
                 cut_sq: SharedMut::new(&mut self.cut_sq),
                 ghost: SharedMut::new(&mut self.ghost),
             };
@@ -945,7 +938,8 @@ struct RowsOut<'a> {
     partner_image: SharedMut<'a, u32>,
     partner_id: SharedMut<'a, u64>,
     history: SharedMut<'a, Vec3>,
-    statics: SharedMut<'a, PairStatic>,
+    meff: SharedMut<'a, f64>,
+    law: SharedMut<'a, u32>,
     cut_sq: SharedMut<'a, f64>,
     ghost: SharedMut<'a, bool>,
 }
@@ -1259,8 +1253,9 @@ unsafe fn place_rows_chunk(
         out.history.range(ps, pe),
     );
     let img = out.partner_image.range(ps, pe);
-    let (statics, cut_sq, ghost) = (
-        out.statics.range(ps, pe),
+    let (meff, law, cut_sq, ghost) = (
+        out.meff.range(ps, pe),
+        out.law.range(ps, pe),
         out.cut_sq.range(ps, pe),
         out.ghost.range(ps, pe),
     );
@@ -1324,15 +1319,9 @@ unsafe fn place_rows_chunk(
             let j = slot as usize;
             let (radi, radj) = (p.radius[i], p.radius[j]);
             let is_ghost = i >= p.n_local || j >= p.n_local;
-            statics[q] = PairStatic {
-                meff: crate::contact::effective_mass(
-                    p.mass[i],
-                    p.mass[j],
-                    p.frozen[i],
-                    p.frozen[j],
-                ),
-                law: (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32,
-            };
+            meff[q] =
+                crate::contact::effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]);
+            law[q] = (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32;
             let radsum = radi + radj;
             cut_sq[q] = radsum * radsum;
             ghost[q] = is_ghost;

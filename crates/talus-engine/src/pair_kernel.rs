@@ -23,7 +23,7 @@
 //! `(F, t)` is written to `lower` for its partner, as before.
 
 use crate::contact::{ContactGeometry, ContactModel};
-use crate::neighbor::{PairForce, PairStatic};
+use crate::neighbor::PairForce;
 use crate::shared::SharedMut;
 use crate::simulation::{worse_overlap, ContactTable, StepStats};
 use crate::vec3::{Vec3, ZERO};
@@ -40,7 +40,8 @@ pub(crate) struct Rows<'a> {
     pub partner: &'a [u32],
     pub partner_image: &'a [u32],
     pub partner_id: &'a [u64],
-    pub statics: &'a [PairStatic],
+    pub meff: &'a [f64],
+    pub law: &'a [u32],
     pub partner_pos: &'a [u32],
     pub owner: &'a [u32],
     pub cut_sq: &'a [f64],
@@ -194,12 +195,11 @@ pub(crate) unsafe fn pair_rows_chunk(
 ) -> StepStats {
     let mut st = StepStats::none();
     // (the gathers index with 32-bit offsets: 3 per slot, 2 per pair static)
-    let level =
-        if p.x.len() < (i32::MAX / 3) as usize && rows.statics.len() < (i32::MAX / 2) as usize {
-            crate::simd::level()
-        } else {
-            crate::simd::Level::Scalar
-        };
+    let level = if p.x.len() < (i32::MAX / 3) as usize && rows.meff.len() < i32::MAX as usize {
+        crate::simd::level()
+    } else {
+        crate::simd::Level::Scalar
+    };
     let n_touch = find_touching(p, rows, first, hist, live, lower, fc, tc, t, level);
     let mut worst = 0.0f64;
     let c = Chunk {
@@ -358,16 +358,24 @@ unsafe fn contact_scalar(c: &Chunk, t: &Touching<'_>, m: usize, out: &mut Sums) 
     let p0 = rows.pair_start[first] as usize;
     let i = first + k;
     let j = rows.partner[q] as usize;
-    let ps = &rows.statics[q];
     // the owner has the lower id: this is the canonical separation
     let dx = [t.dx[m], t.dy[m], t.dz[m]];
     let rsq = t.rsq[m];
     let (radi, radj) = (p.radius[i], p.radius[j]);
     let radsum = radi + radj;
     let g = ContactGeometry::pair(
-        dx, rsq, radsum, p.v[i], p.v[j], p.omega[i], p.omega[j], radi, radj, ps.meff,
+        dx,
+        rsq,
+        radsum,
+        p.v[i],
+        p.v[j],
+        p.omega[i],
+        p.omega[j],
+        radi,
+        radj,
+        rows.meff[q],
     );
-    let params = &table.params[ps.law as usize];
+    let params = &table.params[rows.law[q] as usize];
     let polyhertz = match params.model {
         // LAMMPS: sqrt((radsum - r) * radi * radj / radsum)
         ContactModel::HertzHistory => (g.overlap * radi * radj / radsum).sqrt(),

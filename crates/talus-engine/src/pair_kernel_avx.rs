@@ -143,7 +143,7 @@ simd_fn! {
         // (none when one of them has no history: that group is done by the scalar path)
         let mixed_law = |m: usize| {
             let q: [usize; 4] = std::array::from_fn(|l| *t.q.get_unchecked(m + l) as usize);
-            let laws = q.map(|q| &table.params[rows.statics[q].law as usize]);
+            let laws = q.map(|q| &table.params[rows.law[q] as usize]);
             if laws.iter().any(|l| !l.model.has_history()) {
                 None
             } else {
@@ -197,7 +197,7 @@ simd_fn! {
                     let pp = *rows.partner_pos.get_unchecked(q) as usize;
                     _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
                     // the pairs' own records, first read here (pass 1 reads others)
-                    _mm_prefetch::<_MM_HINT_T0>(rows.statics.as_ptr().add(q) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(rows.meff.as_ptr().add(q) as *const i8);
                     _mm_prefetch::<_MM_HINT_T0>(out.hist.as_ptr().add(q - p0) as *const i8);
                 }
             }
@@ -356,13 +356,12 @@ simd_fn! {
         };
         let (ia, ib) = (index(0), index(1));
         let ppv = [ia.4, ib.4];
-        // PairStatic is #[repr(C)] { meff, law }: two f64 per pair; the radii are the
-        // particles'
-        let sb = rows.statics.as_ptr() as *const f64;
+        // (the radii are the particles')
+        let mb = rows.meff.as_ptr();
         let rb = p.radius.as_ptr();
         let meff: P = [
-            _mm256_i32gather_pd::<8>(sb, _mm_slli_epi32::<1>(ia.0)),
-            _mm256_i32gather_pd::<8>(sb, _mm_slli_epi32::<1>(ib.0)),
+            _mm256_i32gather_pd::<8>(mb, ia.0),
+            _mm256_i32gather_pd::<8>(mb, ib.0),
         ];
         let radi: P = [
             _mm256_i32gather_pd::<8>(rb, ia.1),
