@@ -194,7 +194,7 @@ pub(crate) unsafe fn pair_rows_chunk(
     dt: f64,
 ) -> StepStats {
     let mut st = StepStats::none();
-    // (the gathers index with 32-bit offsets: 3 per slot, 2 per pair static)
+    // (the gathers index with 32-bit offsets: 3 per slot, 1 per pair)
     let level = if p.x.len() < (i32::MAX / 3) as usize && rows.meff.len() < i32::MAX as usize {
         crate::simd::level()
     } else {

@@ -70,8 +70,9 @@ pub(crate) fn reserve_roomy<T>(v: &mut Vec<T>, n: usize) {
 
 /// [`reserve_roomy`] for `n` elements, writing `fill` over the room when it is newly
 /// reserved, so that its pages are faulted in now rather than at the first use (a
-/// buffer that a later build swaps in; the first write to fresh memory costs about ten
-/// microseconds a page on the development VM). The length is unchanged.
+/// buffer that a later build swaps in; a first write to fresh memory took about 45
+/// microseconds a page on the development VM, see docs/performance.md). The length is
+/// unchanged.
 pub(crate) fn reserve_touched<T: Copy>(v: &mut Vec<T>, n: usize, fill: T) {
     if v.capacity() < n {
         reserve_roomy(v, n);

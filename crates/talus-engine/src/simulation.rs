@@ -413,14 +413,21 @@ impl Simulation {
         }
     }
 
+    /// After a restore whose lists are not rebuilt yet: whether slot `s` had the fast
+    /// list skin at the saved build.
+    fn saved_fast(&self, s: usize) -> Option<bool> {
+        let id = self.particles.id[s];
+        self.restored_fast
+            .as_ref()
+            .map(|ids| ids.binary_search(&id).is_ok())
+    }
+
     /// Whether slot `s` gets the fast list skin at this build: from its velocity, or after
     /// a restore from the saved build's list.
     fn is_fast_slot(&self, s: usize) -> bool {
         let p = &self.particles;
-        match &self.restored_fast {
-            Some(ids) => ids.binary_search(&p.id[s]).is_ok(),
-            None => crate::skin_check::is_fast(p.v[s], self.config.dt, self.config.skin),
-        }
+        self.saved_fast(s)
+            .unwrap_or_else(|| crate::skin_check::is_fast(p.v[s], self.config.dt, self.config.skin))
     }
 
     /// The largest list skin of this build over all processes (before the ghosts are made);
@@ -638,12 +645,10 @@ impl Simulation {
             // (a restored simulation whose lists are not rebuilt yet keeps the saved list)
             fast: order
                 .iter()
-                .map(|&s| match &self.restored_fast {
-                    Some(ids) => ids.binary_search(&p.id[s as usize]).is_ok(),
-                    None => self
-                        .skins
-                        .get(s as usize)
-                        .is_some_and(|&k| k > self.config.skin),
+                .map(|&s| {
+                    let s = s as usize;
+                    self.saved_fast(s)
+                        .unwrap_or_else(|| self.skins.get(s).is_some_and(|&k| k > self.config.skin))
                 })
                 .collect(),
         }

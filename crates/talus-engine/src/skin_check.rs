@@ -62,7 +62,7 @@ pub const FAR_SKINS: f64 = 2.0;
 const MARGIN: f64 = 1.0 - 1e-9;
 
 /// The list skin of a fast particle under [`NeighborCheck::Relative`], in skins: a
-/// particle that moves half a skin in fewer than 8 steps at a build ([`is_fast`]) is
+/// particle that moves half a skin in 64 steps or fewer at a build ([`is_fast`]) is
 /// listed with every slot within `R_i + R_j + (s_i + s_j) / 2` (each particle's own skin
 /// `s_i`: the skin, or this many skins for a fast one), becomes a mover at half its own
 /// skin and may move [`FAR_SKINS`] of its own skins before a rebuild. The grains falling
@@ -70,7 +70,7 @@ const MARGIN: f64 = 1.0 - 1e-9;
 pub const FAST_SKINS: f64 = 3.0;
 
 /// Whether a particle of velocity `v` gets the fast list skin: it moves half the skin
-/// `skin` in fewer than 8 steps of `dt`.
+/// `skin` in 64 steps of `dt` or fewer (a 128th of the skin a step).
 #[inline]
 pub fn is_fast(v: Vec3, dt: f64, skin: f64) -> bool {
     let step = skin / 128.0;
