@@ -214,6 +214,9 @@ pub struct NeighborList {
     pub extra_history: HashMap<u64, Vec<(u64, Vec3)>>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Builds made by this list, counted up only (what was made from the lists of one
+    /// build can tell it is stale).
+    pub generation: u64,
     /// Chunks whose rows did not fit in their window of the row buffer and were done
     /// again in a larger one (a first build, or rows that grew by a quarter).
     pub window_overflows: u64,
@@ -868,6 +871,7 @@ impl NeighborList {
         self.extra_history.clear();
         self.build_seconds = times;
         self.builds += 1;
+        self.generation += 1;
     }
 }
 

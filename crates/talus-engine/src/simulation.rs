@@ -238,6 +238,9 @@ pub struct Simulation {
     /// Scratch of the near list: per block of locals, its near ones.
     near_parts: Vec<Vec<u32>>,
     chunk_bounds: Vec<usize>,
+    /// Which chunks' lower entries each chunk's pair kernels write, for the sums made as
+    /// soon as they are complete.
+    gather_deps: GatherDeps,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
@@ -306,6 +309,7 @@ impl Simulation {
             walls_on_all: false,
             near_parts: Vec::new(),
             chunk_bounds: Vec::new(),
+            gather_deps: GatherDeps::default(),
             decomp: None,
             kick: Vec::new(),
             skins: Vec::new(),
@@ -1179,6 +1183,14 @@ impl Simulation {
         self.chunk_bounds.push(n_rows);
         let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
+        self.gather_deps.refresh(
+            &self.neighbor,
+            &self.particles,
+            &self.chunk_bounds,
+            n_local_chunks,
+        );
+        let deps = &self.gather_deps;
+        deps.arm();
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
         // 1. pairs, by owner rows: the owner's sum over its higher-id partners, and each
@@ -1252,6 +1264,35 @@ impl Simulation {
                         )
                     }
                 });
+                // the sums over lower partners of the chunks whose entries are complete
+                // now (this chunk's rows written, and every other chunk writing there
+                // done): made while those entries are still in the caches
+                for b in deps.completed_by(c) {
+                    let r = chunk(b, n);
+                    // SAFETY: chunk b's kernels are all done (its own among them), and
+                    // only this thread got b from `completed_by`; nothing else touches
+                    // its forces until the loop below.
+                    let (fb, tb, lb) = unsafe {
+                        let (fs, ps) = (&nl.full_start, &nl.pair_start);
+                        (
+                            force.range(r.start, r.end),
+                            torque.range(r.start, r.end),
+                            lower.range(
+                                (fs[r.start] - ps[r.start]) as usize,
+                                (fs[r.end] - ps[r.end]) as usize,
+                            ),
+                        )
+                    };
+                    gather_chunk(
+                        r.start,
+                        &nl.full_start,
+                        &nl.pair_start,
+                        lb,
+                        &p.radius,
+                        fb,
+                        tb,
+                    );
+                }
             });
         }
         let mut stats = StepStats::none();
@@ -1275,7 +1316,6 @@ impl Simulation {
         let wall_force = SharedMut::new(&mut self.wall_force[..n * nw]);
         let (radius, mass, frozen, id, xb) = (&p.radius, &p.mass, &p.frozen, &p.id, &p.x_at_build);
         let xs = SharedMut::new(&mut p.x[..n]);
-        let (full_start, pair_start, lower) = (&nl.full_start, &nl.pair_start, &nl.lower_force);
         let (fs, ts) = (
             SharedMut::new(&mut p.force[..n]),
             SharedMut::new(&mut p.torque[..n]),
@@ -1312,9 +1352,8 @@ impl Simulation {
                     wall_force.range(r.start * nw, r.end * nw),
                 )
             };
-            gather_chunk(r.start, full_start, pair_start, lower, radius, fc, tc);
-            let gathered = Instant::now();
-            end.seconds[0] = (gathered - clock).as_secs_f64();
+            // (the sums over lower partners were made in the pair loop)
+            let gathered = clock;
             {
                 let view = WallView {
                     radius: &radius[r.clone()],
@@ -1703,6 +1742,101 @@ unsafe fn final_integrate_avx2(
     bad
 }
 
+/// Which chunks of locals each chunk of owner rows writes lower entries into, so that a
+/// chunk's sum over its lower partners ([`gather_chunk`]) is made in the pair loop as soon
+/// as the last of them is done, while the entries are still in the caches (made after
+/// the loop, they came back from memory: at the benchmark's size its samples fell from
+/// 1.12 to 0.49 s in 2000 steps when they were read a second time). The sum is the same
+/// per particle whoever makes it and whenever its inputs are complete, so the bits are
+/// those of a loop after the pair loop.
+#[derive(Default, Debug)]
+struct GatherDeps {
+    /// What the dependencies were made for: the list's generation, the locals, the
+    /// chunk bounds (owner rows of locals and then of other processes' ghosts).
+    made_for: (u64, usize, Vec<usize>),
+    /// Per chunk of owner rows: the chunks of locals it writes (its own, for a chunk of
+    /// locals, among them), increasing.
+    writes: Vec<Vec<u32>>,
+    /// Per chunk of locals: how many chunks write it.
+    writers: Vec<u32>,
+    /// Per chunk of locals: the writers not done yet in this step's pair loop.
+    pending: Vec<std::sync::atomic::AtomicU32>,
+}
+
+impl GatherDeps {
+    /// Makes the dependencies again when the lists or chunks changed since they were made.
+    fn refresh(
+        &mut self,
+        nl: &NeighborList,
+        p: &crate::particles::Particles,
+        bounds: &[usize],
+        n_local_chunks: usize,
+    ) {
+        let n = p.n_local;
+        if self.made_for.0 == nl.generation && self.made_for.1 == n && self.made_for.2 == bounds {
+            return;
+        }
+        let nchunks = bounds.len().saturating_sub(1);
+        if self.writes.len() < nchunks {
+            // (room for more chunks than a row's reach spans, so that later builds
+            // do not allocate in the step loop)
+            self.writes.resize_with(nchunks, || Vec::with_capacity(32));
+        }
+        let (pair_start, partner, source) = (&nl.pair_start, &nl.partner, &p.source);
+        crate::awake::for_each_mut(&mut self.writes[..nchunks], |c, out| {
+            out.clear();
+            if c < n_local_chunks {
+                out.push(c as u32);
+            }
+            for q in pair_start[bounds[c]] as usize..pair_start[bounds[c + 1]] as usize {
+                // (as `partner_pos_chunk`: a partner on another process has no entries here)
+                let j = source[partner[q] as usize];
+                if j == crate::particles::NONE {
+                    continue;
+                }
+                let b = j / CHUNK as u32;
+                if !out.contains(&b) {
+                    out.push(b);
+                }
+            }
+            out.sort_unstable();
+        });
+        self.writers.clear();
+        self.writers.resize(n_local_chunks, 0);
+        for w in &self.writes[..nchunks] {
+            for &b in w {
+                self.writers[b as usize] += 1;
+            }
+        }
+        if self.pending.len() < n_local_chunks {
+            self.pending
+                .resize_with(n_local_chunks, || std::sync::atomic::AtomicU32::new(0));
+        }
+        self.made_for.0 = nl.generation;
+        self.made_for.1 = n;
+        self.made_for.2.clear();
+        self.made_for.2.extend_from_slice(bounds);
+    }
+
+    /// Sets every chunk's pending writers, before a pair loop.
+    fn arm(&self) {
+        for (p, &w) in self.pending.iter().zip(&self.writers) {
+            p.store(w, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// Counts chunk `c`'s kernels done; the chunks whose last writer that was (each goes to
+    /// one caller only).
+    fn completed_by(&self, c: usize) -> impl Iterator<Item = usize> + '_ {
+        self.writes[c].iter().filter_map(move |&b| {
+            // (acquire-release: whoever sees the count reach zero sees every writer's
+            // entries and the chunk's own sums)
+            let left = self.pending[b as usize].fetch_sub(1, std::sync::atomic::Ordering::AcqRel);
+            (left == 1).then_some(b as usize)
+        })
+    }
+}
+
 /// Adds to each particle of a chunk what its lower-id partners wrote for it (`-F`,
 /// `-R t`), in increasing id.
 #[inline(never)]
@@ -1720,13 +1854,14 @@ fn gather_chunk(
         // SAFETY: the CPU has AVX2.
         return unsafe { gather_chunk_avx2(first, full_start, pair_start, lower, radius, fc, tc) };
     }
+    let base = (full_start[first] - pair_start[first]) as usize;
     for k in 0..fc.len() {
         let i = first + k;
         let (mut f, mut tq) = (fc[k], tc[k]);
         let ri = radius[i];
         let (s, e) = (
-            (full_start[i] - pair_start[i]) as usize,
-            (full_start[i + 1] - pair_start[i + 1]) as usize,
+            (full_start[i] - pair_start[i]) as usize - base,
+            (full_start[i + 1] - pair_start[i + 1]) as usize - base,
         );
         for l in &lower[s..e] {
             f = [f[0] - l.force[0], f[1] - l.force[1], f[2] - l.force[2]];
@@ -1765,11 +1900,12 @@ unsafe fn gather_chunk_avx2(
         &pair_start[first..first + n + 1],
     );
     let (radius, tc) = (&radius[first..first + n], &mut tc[..n]);
+    let base = (full_start[0] - pair_start[0]) as usize;
     for k in 0..n {
         let ri = radius[k];
         let (s, e) = (
-            (full_start[k] - pair_start[k]) as usize,
-            (full_start[k + 1] - pair_start[k + 1]) as usize,
+            (full_start[k] - pair_start[k]) as usize - base,
+            (full_start[k + 1] - pair_start[k + 1]) as usize - base,
         );
         let (f, tq) = (fc[k], tc[k]);
         // (f, tq_x) and (tq_y, tq_z)
@@ -2099,5 +2235,90 @@ mod tests {
             "{} builds, {touches} wall contacts",
             near.neighbor.builds
         );
+    }
+
+    /// The sums over lower partners made in the pair loop: every chunk that writes a
+    /// chunk's entries is among its writers (a bed of several chunks, periodic in two
+    /// axes so that pairs tie the first chunks to the last), and in any order of the
+    /// chunks' kernels each chunk of locals is summed once, after all its writers.
+    #[test]
+    fn every_chunk_is_summed_once_after_its_writers() {
+        let law = ContactParams::paper_cgs();
+        let domain = Domain {
+            lo: [0.0, 0.0, 0.0],
+            hi: [2.6, 2.6, 2.4],
+            periodic: [true, true, true],
+            walls: vec![],
+            outflow: vec![],
+        };
+        let cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 1e-5, 0.01);
+        let mut parts = Vec::new();
+        for k in 0..13 * 13 * 12u64 {
+            let (a, b, c) = (k % 13, k / 13 % 13, k / 169);
+            let r = 0.099 + 0.001 * ((k * 7919) % 5) as f64 / 5.0;
+            parts.push(ParticleInit {
+                // ids in an order other than the slots'
+                id: (k * 389) % 2028,
+                kind: 0,
+                radius: r,
+                mass: ParticleInit::lammps_mass(r, 2.5),
+                x: [
+                    0.1 + 0.2 * a as f64,
+                    0.1 + 0.2 * b as f64,
+                    0.1 + 0.2 * c as f64,
+                ],
+                v: [1.0, -2.0, 0.5],
+                omega: [0.0; 3],
+                frozen: false,
+            });
+        }
+        let mut sim = Simulation::new(cfg, &parts);
+        for _ in 0..3 {
+            sim.step();
+        }
+        let (nl, p, d) = (&sim.neighbor, &sim.particles, &sim.gather_deps);
+        let n = p.n_local;
+        let local_chunks = n.div_ceil(CHUNK);
+        assert!(local_chunks >= 3 && d.writers.len() == local_chunks);
+        let mut far = 0;
+        for i in 0..n {
+            for q in nl.pair_start[i] as usize..nl.pair_start[i + 1] as usize {
+                let j = p.source[nl.partner[q] as usize] as usize;
+                let (a, b) = (i / CHUNK, j / CHUNK);
+                assert!(d.writes[a].contains(&(b as u32)), "chunk {a} writes {b}");
+                far += (a.abs_diff(b) > 1) as usize;
+            }
+        }
+        assert!(
+            far > 0,
+            "no pair across the periodic faces ties distant chunks"
+        );
+        for c in 0..local_chunks {
+            assert!(d.writes[c].contains(&(c as u32)));
+        }
+        let orders: [Vec<usize>; 3] = [
+            (0..local_chunks).collect(),
+            (0..local_chunks).rev().collect(),
+            // the even chunks, then the odd ones
+            (0..local_chunks)
+                .step_by(2)
+                .chain((1..local_chunks).step_by(2))
+                .collect(),
+        ];
+        for order in orders {
+            d.arm();
+            let mut done = vec![false; local_chunks];
+            let mut summed = vec![0; local_chunks];
+            for &c in &order {
+                done[c] = true;
+                for b in d.completed_by(c) {
+                    summed[b] += 1;
+                    for (a, w) in d.writes.iter().enumerate().take(local_chunks) {
+                        assert!(!w.contains(&(b as u32)) || done[a], "{b} summed before {a}");
+                    }
+                }
+            }
+            assert_eq!(summed, vec![1; local_chunks]);
+        }
     }
 }
