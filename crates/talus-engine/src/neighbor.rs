@@ -192,6 +192,16 @@ pub struct NeighborList {
     pub(crate) cut_sq: Vec<f64>,
     /// Per pair: whether either slot is a ghost, one byte each for the vector contact test.
     pub(crate) ghost: Vec<bool>,
+    /// Per pair: its shift difference `s_partner - s_owner` as an index in `shift_table`
+    /// (when that is not empty), so that the contact test of a ghost pair reads it from a
+    /// table of a few entries instead of the two slots' shifts.
+    pub(crate) shift_code: Vec<u8>,
+    /// Every difference `s_b - s_a` of the slots' distinct shifts `s_a`, `s_b` (shift ids
+    /// `a`, `b`), at `SHIFT_IDS * a + b`, computed as the kernel would; empty when the
+    /// slots have more than [`SHIFT_IDS`] distinct shifts.
+    pub(crate) shift_table: Vec<Vec3>,
+    /// Per slot: the id of its shift (scratch of a build).
+    slot_shift: Vec<u8>,
     /// Per pair: index in `lower_force` of the owner among the partner's lower partners.
     pub partner_pos: Vec<u32>,
     /// Force and torque vector of each pair in the last evaluation, stored in the order of
@@ -788,6 +798,8 @@ impl NeighborList {
         resize_roomy(&mut self.law, total_pairs, 0);
         resize_roomy(&mut self.cut_sq, total_pairs, 0.0);
         resize_roomy(&mut self.ghost, total_pairs, false);
+        resize_roomy(&mut self.shift_code, total_pairs, 0);
+        self.shift_ids(p);
         resize_roomy(&mut self.partner_pos, total_pairs, 0);
         // one entry per lower partner of a local; pairs whose partner lives on another
         // process write to a sink of their own after those (nobody reads it here)
@@ -815,6 +827,8 @@ impl NeighborList {
                 law: SharedMut::new(&mut self.law),
                 cut_sq: SharedMut::new(&mut self.cut_sq),
                 ghost: SharedMut::new(&mut self.ghost),
+                shift_code: SharedMut::new(&mut self.shift_code),
+                slot_shift: &self.slot_shift,
             };
             let old = OldRows {
                 start: &self.old_pair_start,
@@ -872,6 +886,63 @@ impl NeighborList {
         self.build_seconds = times;
         self.builds += 1;
         self.generation += 1;
+    }
+}
+
+/// Distinct slot shifts a build codes (`NeighborList::shift_table`): the locals' zero
+/// and one per periodic face, edge and corner of the images, 3 with one periodic axis
+/// and 9 with two (with three, 27: the kernel then reads the slots' shifts).
+pub(crate) const SHIFT_IDS: usize = 16;
+
+impl NeighborList {
+    /// Gives every slot the id of its shift among the distinct shifts (by bits) and
+    /// fills `shift_table`; leaves the table empty when there are more than
+    /// [`SHIFT_IDS`] distinct shifts (the kernel then reads the slots' shifts).
+    fn shift_ids(&mut self, p: &Particles) {
+        let ns = p.n_slots();
+        resize_roomy(&mut self.slot_shift, ns, 0);
+        self.slot_shift.truncate(ns);
+        // id 0: the zero shift of every local
+        let (mut distinct, mut count) = ([[0u64; 3]; SHIFT_IDS], 1);
+        let n = p.n_local;
+        self.slot_shift[..n].fill(0);
+        let mut fits = true;
+        // (the ghosts come in runs of one shift, each face's images)
+        let mut last: Option<([u64; 3], u8)> = None;
+        for (s, id) in self.slot_shift.iter_mut().enumerate().skip(n) {
+            let bits = p.shift[s].map(f64::to_bits);
+            if let Some((b, k)) = last {
+                if b == bits {
+                    *id = k;
+                    continue;
+                }
+            }
+            *id = match distinct[..count].iter().position(|d| *d == bits) {
+                Some(k) => k as u8,
+                None if count < SHIFT_IDS => {
+                    distinct[count] = bits;
+                    count += 1;
+                    (count - 1) as u8
+                }
+                None => {
+                    fits = false;
+                    0
+                }
+            };
+            last = Some((bits, *id));
+        }
+        self.shift_table.clear();
+        if fits {
+            let shift = |k: usize| distinct[k].map(f64::from_bits);
+            self.shift_table.resize(SHIFT_IDS * SHIFT_IDS, ZERO);
+            for a in 0..count {
+                for b in 0..count {
+                    let (sa, sb) = (shift(a), shift(b));
+                    self.shift_table[SHIFT_IDS * a + b] =
+                        [sb[0] - sa[0], sb[1] - sa[1], sb[2] - sa[2]];
+                }
+            }
+        }
     }
 }
 
@@ -946,6 +1017,8 @@ struct RowsOut<'a> {
     law: SharedMut<'a, u32>,
     cut_sq: SharedMut<'a, f64>,
     ghost: SharedMut<'a, bool>,
+    shift_code: SharedMut<'a, u8>,
+    slot_shift: &'a [u8],
 }
 
 struct OldRows<'a> {
@@ -1257,11 +1330,12 @@ unsafe fn place_rows_chunk(
         out.history.range(ps, pe),
     );
     let img = out.partner_image.range(ps, pe);
-    let (meff, law, cut_sq, ghost) = (
+    let (meff, law, cut_sq, ghost, code) = (
         out.meff.range(ps, pe),
         out.law.range(ps, pe),
         out.cut_sq.range(ps, pe),
         out.ghost.range(ps, pe),
+        out.shift_code.range(ps, pe),
     );
     for i in range {
         let (rs, re) = (full_start[i] as usize - fs, full_start[i + 1] as usize - fs);
@@ -1329,6 +1403,11 @@ unsafe fn place_rows_chunk(
             let radsum = radi + radj;
             cut_sq[q] = radsum * radsum;
             ghost[q] = is_ghost;
+            code[q] = if is_ghost {
+                (SHIFT_IDS as u8) * out.slot_shift[i] + out.slot_shift[j]
+            } else {
+                0
+            };
         }
     }
 }

@@ -46,6 +46,8 @@ pub(crate) struct Rows<'a> {
     pub owner: &'a [u32],
     pub cut_sq: &'a [f64],
     pub ghost: &'a [bool],
+    pub shift_code: &'a [u8],
+    pub shift_table: &'a [Vec3],
 }
 
 /// The particle state the kernel reads.

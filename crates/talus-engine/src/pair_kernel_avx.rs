@@ -32,6 +32,7 @@ simd_fn! {
         use crate::simd::{compress_store_u32, COMPRESS};
         let (wide, bytes) = (&COMPRESS.0, &COMPRESS.2);
         let (xb, sb) = (p.x.as_ptr() as *const f64, p.shift.as_ptr() as *const f64);
+        let (coded, tb) = (!rows.shift_table.is_empty(), rows.shift_table.as_ptr() as *const f64);
         let three = |v: __m128i| _mm_add_epi32(_mm_add_epi32(v, v), v);
         let lanes = _mm_setr_epi32(0, 1, 2, 3);
         let first_v = _mm_set1_epi32(first as i32);
@@ -55,7 +56,14 @@ simd_fn! {
                 )
             });
             let ghosts = (rows.ghost[q..q + 4].as_ptr() as *const u32).read_unaligned();
-            if ghosts != 0 {
+            if ghosts != 0 && coded {
+                // the pairs' shift differences `s_j - s_i` from the build's small table
+                let codes = (rows.shift_code[q..q + 4].as_ptr() as *const i32).read_unaligned();
+                let c3 = three(_mm_cvtepu8_epi32(_mm_cvtsi32_si128(codes)));
+                for (a, d) in d.iter_mut().enumerate() {
+                    *d = _mm256_sub_pd(*d, _mm256_i32gather_pd::<8>(tb.add(a), c3));
+                }
+            } else if ghosts != 0 {
                 // (the partners' shifts at their own slots, their states at their sources')
                 let image = _mm_loadu_si128(rows.partner_image[q..q + 4].as_ptr() as *const __m128i);
                 let g3 = three(image);

@@ -1207,6 +1207,8 @@ impl Simulation {
                 owner: &nl.owner,
                 cut_sq: &nl.cut_sq,
                 ghost: &nl.ghost,
+                shift_code: &nl.shift_code,
+                shift_table: &nl.shift_table,
             };
             let history = SharedMut::new(&mut nl.history);
             let live = SharedMut::new(&mut nl.pair_live);
