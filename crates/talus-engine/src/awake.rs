@@ -178,10 +178,17 @@ fn help_posted() -> bool {
 /// and the caller waiting for a stolen half could fall asleep, whose waking took tens of
 /// microseconds here). Without pollers, or inside another posted loop, rayon runs it.
 /// Which thread runs an index never changes a result. A panic of `f` is raised here once
-/// every index is done.
+/// every index is done. A run is at most [`MAX_RUN`] indices: a thread descheduled by a
+/// busy host holds no more than that while the others take the rest.
 pub fn for_each_index<F: Fn(usize) + Sync>(n: usize, f: F) {
-    for_each_index_runs(n, u64::MAX, f)
+    for_each_index_runs(n, MAX_RUN, f)
 }
+
+/// The longest run of indices [`for_each_index`] hands out at once (each side still
+/// works through contiguous indices, run after run). Unbounded runs (a quarter of a loop
+/// at first on two threads) against runs of 8, alternated 12 times each way on the
+/// benchmark (`tools/alternate_bench.sh`, 2 threads): medians 1.9% and 2.4% slower.
+pub const MAX_RUN: u64 = 8;
 
 /// [`for_each_index`] with runs of at most `max_run` indices (1: every index taken alone,
 /// for loops whose work gathers in a few indices).
