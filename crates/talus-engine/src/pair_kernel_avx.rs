@@ -389,10 +389,46 @@ simd_fn! {
                 ]
             })
         };
-        let vi = vec3(p.v.as_ptr(), ia.1, ib.1);
-        let vj = vec3(p.v.as_ptr(), ia.2, ib.2);
-        let wi = vec3(p.omega.as_ptr(), ia.1, ib.1);
-        let wj = vec3(p.omega.as_ptr(), ia.2, ib.2);
+        // the lanes' velocities and angular velocities: each slot's three doubles and the
+        // next one's first loaded whole and the four lanes transposed (the fourth row
+        // unused), where no lane is the last slot (whose load would pass the array's
+        // end), else gathered
+        let slots = |g: usize, own: bool| -> [usize; 4] {
+            let mg = m[g];
+            std::array::from_fn(|l| {
+                if own {
+                    first + *t.k.get_unchecked(mg + l) as usize
+                } else {
+                    *t.j.get_unchecked(mg + l) as usize
+                }
+            })
+        };
+        let (sa, sb, ja, jb) = (slots(0, true), slots(1, true), slots(0, false), slots(1, false));
+        let last = p.v.len() - 1;
+        let whole = [sa, sb, ja, jb].iter().all(|s| s.iter().all(|&k| k < last));
+        let rows4 = |base: *const Vec3, s: [usize; 4]| -> [__m256d; 4] {
+            let ld = |l: usize| _mm256_loadu_pd(base.add(s[l]) as *const f64);
+            crate::simd::transpose4([ld(0), ld(1), ld(2), ld(3)])
+        };
+        let pair3 = |base: *const Vec3, a: [usize; 4], b: [usize; 4]| -> [P; 3] {
+            let (ra, rb) = (rows4(base, a), rows4(base, b));
+            std::array::from_fn(|k| [ra[k], rb[k]])
+        };
+        let (vi, vj, wi, wj) = if whole {
+            (
+                pair3(p.v.as_ptr(), sa, sb),
+                pair3(p.v.as_ptr(), ja, jb),
+                pair3(p.omega.as_ptr(), sa, sb),
+                pair3(p.omega.as_ptr(), ja, jb),
+            )
+        } else {
+            (
+                vec3(p.v.as_ptr(), ia.1, ib.1),
+                vec3(p.v.as_ptr(), ia.2, ib.2),
+                vec3(p.omega.as_ptr(), ia.1, ib.1),
+                vec3(p.omega.as_ptr(), ia.2, ib.2),
+            )
+        };
         let mut s = vec3(hist.as_ptr(), ia.3, ib.3);
         let load = |v: &[f64]| -> P {
             [
