@@ -1378,7 +1378,26 @@ impl Simulation {
             }
             let walled = Instant::now();
             end.seconds[1] = (walled - gathered).as_secs_f64();
-            if finish {
+            if finish && then {
+                // SAFETY: chunk c's own movers.
+                let m = unsafe { movers.range(r.start, r.end) };
+                let (bad, moved) = kicks_and_drift_chunk(
+                    self.config.dt,
+                    &kick[r.clone()],
+                    &frozen[r.clone()],
+                    fc,
+                    tc,
+                    &xb[r.clone()],
+                    &id[r],
+                    x,
+                    v,
+                    w,
+                    m,
+                );
+                end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
+                end.moved = moved;
+                end.seconds[2] = walled.elapsed().as_secs_f64();
+            } else if finish {
                 let bad = final_integrate_chunk(
                     &kick[r.clone()],
                     &frozen[r.clone()],
@@ -1390,22 +1409,6 @@ impl Simulation {
                     w,
                 );
                 end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
-                if then {
-                    // SAFETY: chunk c's own movers.
-                    let m = unsafe { movers.range(r.start, r.end) };
-                    end.moved = initial_integrate_chunk(
-                        self.config.dt,
-                        &kick[r.clone()],
-                        &frozen[r.clone()],
-                        fc,
-                        tc,
-                        &xb[r],
-                        x,
-                        v,
-                        w,
-                        m,
-                    );
-                }
                 end.seconds[2] = walled.elapsed().as_secs_f64();
             }
             end
@@ -1640,6 +1643,124 @@ unsafe fn initial_integrate_avx2(
         count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
     }
     (moved, count as u32)
+}
+
+/// The step's final integration of one chunk ([`final_integrate_chunk`]) and the next
+/// step's initial integration ([`initial_integrate_chunk`]) in one pass over its
+/// particles: the same operations on each particle in the same order (the second
+/// half-kick, the finiteness test, the next first half-kick and drift, the movers' test),
+/// so the same bits and results as the two calls.
+#[allow(clippy::too_many_arguments)]
+fn kicks_and_drift_chunk(
+    dt: f64,
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    xb: &[Vec3],
+    id: &[u64],
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    movers: &mut [u32],
+) -> (Option<u64>, (f64, u32)) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { kicks_and_drift_avx2(dt, kick, frozen, f, t, xb, id, x, v, w, movers) };
+    }
+    let bad = final_integrate_chunk(kick, frozen, f, t, x, id, v, w);
+    (
+        bad,
+        initial_integrate_chunk(dt, kick, frozen, f, t, xb, x, v, w, movers),
+    )
+}
+
+/// [`kicks_and_drift_chunk`] with each `Vec3` update in the lanes of one AVX2 vector, as
+/// [`final_integrate_avx2`] then [`initial_integrate_avx2`] do it (the finiteness sum and
+/// `|d|^2` in scalar order).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn kicks_and_drift_avx2(
+    dt: f64,
+    kick: &[Kick],
+    frozen: &[bool],
+    f: &[Vec3],
+    t: &[Vec3],
+    xb: &[Vec3],
+    id: &[u64],
+    x: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    movers: &mut [u32],
+) -> (Option<u64>, (f64, u32)) {
+    use crate::simd::{load3, store3};
+    use std::arch::x86_64::*;
+    let n = x.len();
+    let (kick, frozen, f, t, xb, id, v, w, movers) = (
+        &kick[..n],
+        &frozen[..n],
+        &f[..n],
+        &t[..n],
+        &xb[..n],
+        &id[..n],
+        &mut v[..n],
+        &mut w[..n],
+        &mut movers[..n],
+    );
+    let dtv = _mm256_set1_pd(dt);
+    let mut bad: Option<u64> = None;
+    let mut moved: f64 = 0.0;
+    let mut count = 0;
+    for k in 0..n {
+        if frozen[k] {
+            continue;
+        }
+        let (dtfm, dtirotate) = (
+            _mm256_set1_pd(kick[k].linear),
+            _mm256_set1_pd(kick[k].angular),
+        );
+        let (fk, tk) = (
+            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
+            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
+        );
+        let x0 = load3(x[k].as_ptr());
+        // the final integration and its test
+        let v1 = _mm256_add_pd(load3(v[k].as_ptr()), fk);
+        let w1 = _mm256_add_pd(load3(w[k].as_ptr()), tk);
+        let (mut a, mut b, mut c) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+        _mm256_storeu_pd(a.as_mut_ptr(), x0);
+        _mm256_storeu_pd(b.as_mut_ptr(), v1);
+        _mm256_storeu_pd(c.as_mut_ptr(), w1);
+        let s = a[0] + a[1] + a[2] + b[0] + b[1] + b[2] + c[0] + c[1] + c[2];
+        if !s.is_finite() {
+            bad = min_id(bad, Some(id[k]));
+        }
+        // the next step's first half-kick and drift
+        let v2 = _mm256_add_pd(v1, fk);
+        let x2 = _mm256_add_pd(x0, _mm256_mul_pd(dtv, v2));
+        let w2 = _mm256_add_pd(w1, tk);
+        store3(v[k].as_mut_ptr(), v2);
+        store3(x[k].as_mut_ptr(), x2);
+        store3(w[k].as_mut_ptr(), w2);
+        let d = _mm256_sub_pd(x2, load3(xb[k].as_ptr()));
+        let dd = _mm256_mul_pd(d, d);
+        let lo = _mm256_castpd256_pd128(dd);
+        let s2 = _mm_add_sd(
+            _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
+            _mm256_extractf128_pd::<1>(dd),
+        );
+        let d2 = _mm_cvtsd_f64(s2) * kick[k].inv_skin_sq;
+        moved = moved.max(d2);
+        // (every index written, kept by the count: a NaN displacement is a mover)
+        movers[count] = k as u32;
+        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
+    }
+    (bad, (moved, count as u32))
 }
 
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
