@@ -1999,6 +1999,16 @@ fn gather_chunk(
     }
 }
 
+/// Entries per particle [`gather_chunk_avx2`] takes without a branch.
+const GATHER_SLOTS: usize = 8;
+
+/// The zero force entry [`gather_chunk_avx2`] subtracts in the slots past a particle's
+/// last entry.
+static ZERO_ENTRY: PairForce = PairForce {
+    force: ZERO,
+    torque: ZERO,
+};
+
 /// [`gather_chunk`] in AVX2 lanes: a force entry is loaded as `(F, t_x)` and `(t_y, t_z)`
 /// and subtracted times `(1, 1, 1, R)` and `(R, R)` (multiplying by 1 is exact), so every
 /// component gets the same operations in the same order.
@@ -2035,10 +2045,25 @@ unsafe fn gather_chunk_avx2(
         let mut a = _mm256_setr_pd(f[0], f[1], f[2], tq[0]);
         let mut b = _mm_setr_pd(tq[1], tq[2]);
         let (ra, rb) = (_mm256_setr_pd(1.0, 1.0, 1.0, ri), _mm_set1_pd(ri));
-        for l in &lower[s..e] {
-            let p = l as *const PairForce as *const f64;
+        // the first GATHER_SLOTS entries without a branch (past the last, the zero entry:
+        // subtracting +0 and R * +0 changes no value, a zero's sign included), so that
+        // the loop's exit does not mispredict at every particle; then the rest
+        let base = lower.as_ptr();
+        let mut sub = |p: *const PairForce| {
+            let p = p as *const f64;
             a = _mm256_sub_pd(a, _mm256_mul_pd(_mm256_loadu_pd(p), ra));
             b = _mm_sub_pd(b, _mm_mul_pd(_mm_loadu_pd(p.add(4)), rb));
+        };
+        for u in 0..GATHER_SLOTS {
+            let l = s + u;
+            sub(if l < e {
+                base.add(l)
+            } else {
+                &ZERO_ENTRY as *const PairForce
+            });
+        }
+        for l in s + GATHER_SLOTS..e {
+            sub(base.add(l));
         }
         let mut o = [0.0f64; 6];
         _mm256_storeu_pd(o.as_mut_ptr(), a);
