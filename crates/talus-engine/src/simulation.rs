@@ -1566,9 +1566,7 @@ fn initial_integrate_chunk(
         let d = [x[k][0] - xb[k][0], x[k][1] - xb[k][1], x[k][2] - xb[k][2]];
         let d2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * kick[k].inv_skin_sq;
         moved = moved.max(d2);
-        // (every index written, kept by the count: a NaN displacement is a mover)
-        movers[count] = k as u32;
-        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
+        count = note_mover(movers, count, k, d2);
     }
     (moved, count as u32)
 }
@@ -1629,20 +1627,40 @@ unsafe fn initial_integrate_avx2(
         store3(v[k].as_mut_ptr(), vk);
         store3(x[k].as_mut_ptr(), xk);
         store3(w[k].as_mut_ptr(), wk);
-        let d = _mm256_sub_pd(xk, load3(xb[k].as_ptr()));
-        let dd = _mm256_mul_pd(d, d);
-        let lo = _mm256_castpd256_pd128(dd);
-        let s = _mm_add_sd(
-            _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
-            _mm256_extractf128_pd::<1>(dd),
-        );
-        let d2 = _mm_cvtsd_f64(s) * kick[k].inv_skin_sq;
+        let d2 = moved_norm_avx2(xk, &xb[k], kick[k].inv_skin_sq);
         moved = moved.max(d2);
-        // (every index written, kept by the count: a NaN displacement is a mover)
-        movers[count] = k as u32;
-        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
+        count = note_mover(movers, count, k, d2);
     }
     (moved, count as u32)
+}
+
+/// `|x - x_b|^2` over the squared list skin (`inv_skin_sq` its inverse), the squares
+/// summed in scalar order, for the position `x` in lanes 0..3.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn moved_norm_avx2(x: std::arch::x86_64::__m256d, xb: &Vec3, inv_skin_sq: f64) -> f64 {
+    use std::arch::x86_64::*;
+    let d = _mm256_sub_pd(x, crate::simd::load3(xb.as_ptr()));
+    let dd = _mm256_mul_pd(d, d);
+    let lo = _mm256_castpd256_pd128(dd);
+    let s = _mm_add_sd(
+        _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
+        _mm256_extractf128_pd::<1>(dd),
+    );
+    _mm_cvtsd_f64(s) * inv_skin_sq
+}
+
+/// Lists particle `k` as the chunk's next mover when its `d2` (displacement over skin,
+/// squared) makes it one; returns the new count. Every index is written and kept by the
+/// count, so that the test has no branch; a NaN displacement is a mover.
+#[inline(always)]
+fn note_mover(movers: &mut [u32], count: usize, k: usize, d2: f64) -> usize {
+    movers[count] = k as u32;
+    count + (d2 >= MOVER_NORM || d2.is_nan()) as usize
 }
 
 /// The step's final integration of one chunk ([`final_integrate_chunk`]) and the next
@@ -1747,18 +1765,9 @@ unsafe fn kicks_and_drift_avx2(
         store3(v[k].as_mut_ptr(), v2);
         store3(x[k].as_mut_ptr(), x2);
         store3(w[k].as_mut_ptr(), w2);
-        let d = _mm256_sub_pd(x2, load3(xb[k].as_ptr()));
-        let dd = _mm256_mul_pd(d, d);
-        let lo = _mm256_castpd256_pd128(dd);
-        let s2 = _mm_add_sd(
-            _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
-            _mm256_extractf128_pd::<1>(dd),
-        );
-        let d2 = _mm_cvtsd_f64(s2) * kick[k].inv_skin_sq;
+        let d2 = moved_norm_avx2(x2, &xb[k], kick[k].inv_skin_sq);
         moved = moved.max(d2);
-        // (every index written, kept by the count: a NaN displacement is a mover)
-        movers[count] = k as u32;
-        count += (d2 >= MOVER_NORM || d2.is_nan()) as usize;
+        count = note_mover(movers, count, k, d2);
     }
     (bad, (moved, count as u32))
 }
