@@ -1547,7 +1547,10 @@ fn initial_integrate_chunk(
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe { initial_integrate_avx2(dt, kick, frozen, f, t, xb, x, v, w, movers) };
+        return unsafe {
+            // (the ids are read only with the final kick)
+            kicks_and_drift_avx2::<false>(dt, kick, frozen, f, t, xb, &[], x, v, w, movers).1
+        };
     }
     let mut moved: f64 = 0.0;
     let mut count = 0;
@@ -1565,69 +1568,6 @@ fn initial_integrate_chunk(
         }
         let d = [x[k][0] - xb[k][0], x[k][1] - xb[k][1], x[k][2] - xb[k][2]];
         let d2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * kick[k].inv_skin_sq;
-        moved = moved.max(d2);
-        count = note_mover(movers, count, k, d2);
-    }
-    (moved, count as u32)
-}
-
-/// [`initial_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
-/// (lane-wise the same operations; `|d|^2` summed in scalar order).
-///
-/// # Safety
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn initial_integrate_avx2(
-    dt: f64,
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    xb: &[Vec3],
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-    movers: &mut [u32],
-) -> (f64, u32) {
-    use crate::simd::{load3, store3};
-    use std::arch::x86_64::*;
-    let n = x.len();
-    let (kick, frozen, f, t, xb, v, w) = (
-        &kick[..n],
-        &frozen[..n],
-        &f[..n],
-        &t[..n],
-        &xb[..n],
-        &mut v[..n],
-        &mut w[..n],
-    );
-    let dtv = _mm256_set1_pd(dt);
-    let mut moved: f64 = 0.0;
-    let movers = &mut movers[..n];
-    let mut count = 0;
-    for k in 0..n {
-        if frozen[k] {
-            continue;
-        }
-        let (dtfm, dtirotate) = (
-            _mm256_set1_pd(kick[k].linear),
-            _mm256_set1_pd(kick[k].angular),
-        );
-        let vk = _mm256_add_pd(
-            load3(v[k].as_ptr()),
-            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
-        );
-        let xk = _mm256_add_pd(load3(x[k].as_ptr()), _mm256_mul_pd(dtv, vk));
-        let wk = _mm256_add_pd(
-            load3(w[k].as_ptr()),
-            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
-        );
-        store3(v[k].as_mut_ptr(), vk);
-        store3(x[k].as_mut_ptr(), xk);
-        store3(w[k].as_mut_ptr(), wk);
-        let d2 = moved_norm_avx2(xk, &xb[k], kick[k].inv_skin_sq);
         moved = moved.max(d2);
         count = note_mover(movers, count, k, d2);
     }
@@ -1685,7 +1625,9 @@ fn kicks_and_drift_chunk(
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe { kicks_and_drift_avx2(dt, kick, frozen, f, t, xb, id, x, v, w, movers) };
+        return unsafe {
+            kicks_and_drift_avx2::<true>(dt, kick, frozen, f, t, xb, id, x, v, w, movers)
+        };
     }
     let bad = final_integrate_chunk(kick, frozen, f, t, x, id, v, w);
     (
@@ -1694,16 +1636,17 @@ fn kicks_and_drift_chunk(
     )
 }
 
-/// [`kicks_and_drift_chunk`] with each `Vec3` update in the lanes of one AVX2 vector, as
-/// [`final_integrate_avx2`] then [`initial_integrate_avx2`] do it (the finiteness sum and
-/// `|d|^2` in scalar order).
+/// [`kicks_and_drift_chunk`] (`FINAL`) or [`initial_integrate_chunk`] alone with each
+/// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
+/// finiteness sum and `|d|^2` in scalar order, as the scalar code). Without `FINAL`, `id`
+/// is not read and no particle is reported.
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kicks_and_drift_avx2(
+unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     dt: f64,
     kick: &[Kick],
     frozen: &[bool],
@@ -1719,17 +1662,17 @@ unsafe fn kicks_and_drift_avx2(
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
     let n = x.len();
-    let (kick, frozen, f, t, xb, id, v, w, movers) = (
+    let (kick, frozen, f, t, xb, v, w, movers) = (
         &kick[..n],
         &frozen[..n],
         &f[..n],
         &t[..n],
         &xb[..n],
-        &id[..n],
         &mut v[..n],
         &mut w[..n],
         &mut movers[..n],
     );
+    let id = if FINAL { &id[..n] } else { id };
     let dtv = _mm256_set1_pd(dt);
     let mut bad: Option<u64> = None;
     let mut moved: f64 = 0.0;
@@ -1747,16 +1690,19 @@ unsafe fn kicks_and_drift_avx2(
             _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
         );
         let x0 = load3(x[k].as_ptr());
-        // the final integration and its test
-        let v1 = _mm256_add_pd(load3(v[k].as_ptr()), fk);
-        let w1 = _mm256_add_pd(load3(w[k].as_ptr()), tk);
-        let (mut a, mut b, mut c) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
-        _mm256_storeu_pd(a.as_mut_ptr(), x0);
-        _mm256_storeu_pd(b.as_mut_ptr(), v1);
-        _mm256_storeu_pd(c.as_mut_ptr(), w1);
-        let s = a[0] + a[1] + a[2] + b[0] + b[1] + b[2] + c[0] + c[1] + c[2];
-        if !s.is_finite() {
-            bad = min_id(bad, Some(id[k]));
+        let (mut v1, mut w1) = (load3(v[k].as_ptr()), load3(w[k].as_ptr()));
+        if FINAL {
+            // the final integration and its test
+            v1 = _mm256_add_pd(v1, fk);
+            w1 = _mm256_add_pd(w1, tk);
+            let (mut a, mut b, mut c) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+            _mm256_storeu_pd(a.as_mut_ptr(), x0);
+            _mm256_storeu_pd(b.as_mut_ptr(), v1);
+            _mm256_storeu_pd(c.as_mut_ptr(), w1);
+            let s = a[0] + a[1] + a[2] + b[0] + b[1] + b[2] + c[0] + c[1] + c[2];
+            if !s.is_finite() {
+                bad = min_id(bad, Some(id[k]));
+            }
         }
         // the next step's first half-kick and drift
         let v2 = _mm256_add_pd(v1, fk);
