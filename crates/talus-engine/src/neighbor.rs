@@ -901,7 +901,6 @@ impl NeighborList {
     fn shift_ids(&mut self, p: &Particles) {
         let ns = p.n_slots();
         resize_roomy(&mut self.slot_shift, ns, 0);
-        self.slot_shift.truncate(ns);
         // id 0: the zero shift of every local
         let (mut distinct, mut count) = ([[0u64; 3]; SHIFT_IDS], 1);
         let n = p.n_local;

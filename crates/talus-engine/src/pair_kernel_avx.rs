@@ -404,7 +404,7 @@ simd_fn! {
             })
         };
         let (sa, sb, ja, jb) = (slots(0, true), slots(1, true), slots(0, false), slots(1, false));
-        let last = p.v.len() - 1;
+        let last = p.v.len().min(p.omega.len()) - 1;
         let whole = [sa, sb, ja, jb].iter().all(|s| s.iter().all(|&k| k < last));
         let rows4 = |base: *const Vec3, s: [usize; 4]| -> [__m256d; 4] {
             let ld = |l: usize| _mm256_loadu_pd(base.add(s[l]) as *const f64);

@@ -1305,11 +1305,12 @@ impl Simulation {
             worse_overlap(&mut stats, s.max_overlap_fraction, s.max_overlap_ids);
         }
         let t1 = self.timers.lap(Phase::Pair, t0);
-        // 2. per chunk of locals, each particle in turn: what its lower-id partners wrote for
-        //    it (in id order), gravity, the walls (in order), freezing and, when `finish`,
-        //    the second half of the step's velocity update: one loop, so that a chunk's
-        //    forces and velocities stay in the caches from one part to the next (every part
-        //    works on each particle alone, so the bits are those of separate loops)
+        // 2. per chunk of locals (whose sums over lower partners the pair loop made), each
+        //    particle in turn: gravity, the walls (in order), freezing and, when `finish`,
+        //    the second half of the step's velocity update (with `then` also the next
+        //    step's first half and drift): one loop, so that a chunk's forces and
+        //    velocities stay in the caches from one part to the next (every part works on
+        //    each particle alone, so the bits are those of separate loops)
         let walls = &self.config.domain.walls;
         let nw = walls.len();
         let g = self.config.gravity;
@@ -1354,8 +1355,6 @@ impl Simulation {
                     wall_force.range(r.start * nw, r.end * nw),
                 )
             };
-            // (the sums over lower partners were made in the pair loop)
-            let gathered = clock;
             {
                 let view = WallView {
                     radius: &radius[r.clone()],
@@ -1377,39 +1376,21 @@ impl Simulation {
                 end.stats = body_forces_chunk(&view, walls, g, near, wh, wf, fc, tc, update, dt);
             }
             let walled = Instant::now();
-            end.seconds[1] = (walled - gathered).as_secs_f64();
-            if finish && then {
-                // SAFETY: chunk c's own movers.
-                let m = unsafe { movers.range(r.start, r.end) };
-                let (bad, moved) = kicks_and_drift_chunk(
-                    self.config.dt,
-                    &kick[r.clone()],
-                    &frozen[r.clone()],
-                    fc,
-                    tc,
-                    &xb[r.clone()],
-                    &id[r],
-                    x,
-                    v,
-                    w,
-                    m,
-                );
+            end.seconds[0] = (walled - clock).as_secs_f64();
+            if finish {
+                let (kick, frozen, id) = (&kick[r.clone()], &frozen[r.clone()], &id[r.clone()]);
+                let bad = if then {
+                    // SAFETY: chunk c's own movers.
+                    let m = unsafe { movers.range(r.start, r.end) };
+                    let (bad, moved) =
+                        kicks_and_drift_chunk(dt, kick, frozen, fc, tc, &xb[r], id, x, v, w, m);
+                    end.moved = moved;
+                    bad
+                } else {
+                    final_integrate_chunk(kick, frozen, fc, tc, x, id, v, w)
+                };
                 end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
-                end.moved = moved;
-                end.seconds[2] = walled.elapsed().as_secs_f64();
-            } else if finish {
-                let bad = final_integrate_chunk(
-                    &kick[r.clone()],
-                    &frozen[r.clone()],
-                    fc,
-                    tc,
-                    x,
-                    &id[r.clone()],
-                    v,
-                    w,
-                );
-                end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
-                end.seconds[2] = walled.elapsed().as_secs_f64();
+                end.seconds[1] = walled.elapsed().as_secs_f64();
             }
             end
         });
@@ -1430,28 +1411,19 @@ impl Simulation {
         self.stats = stats;
         self.wall_force_fresh = true;
         // the loop's time, shared out to its parts as their summed times over the chunks
+        // (all of it to the walls' part when nothing was timed)
         let now = Instant::now();
         let total = (now - t1).as_secs_f64();
-        let parts = self.chunk_ends[..nchunks].iter().fold([0.0; 3], |a, e| {
-            [
-                a[0] + e.seconds[0],
-                a[1] + e.seconds[1],
-                a[2] + e.seconds[2],
-            ]
-        });
-        let busy = parts[0] + parts[1] + parts[2];
-        let share = |k: usize| {
-            if busy > 0.0 {
-                total * parts[k] / busy
-            } else if k == 0 {
-                total
-            } else {
-                0.0
-            }
+        let [walls, kicks] = self.chunk_ends[..nchunks]
+            .iter()
+            .fold([0.0; 2], |a, e| [a[0] + e.seconds[0], a[1] + e.seconds[1]]);
+        let kicks = if walls + kicks > 0.0 {
+            total * kicks / (walls + kicks)
+        } else {
+            0.0
         };
-        self.timers.pair += share(0);
-        self.timers.walls += share(1);
-        self.timers.integrate += share(2);
+        self.timers.walls += total - kicks;
+        self.timers.integrate += kicks;
         now
     }
 
@@ -1822,16 +1794,18 @@ unsafe fn final_integrate_avx2(
 
 /// Which chunks of locals each chunk of owner rows writes lower entries into, so that a
 /// chunk's sum over its lower partners ([`gather_chunk`]) is made in the pair loop as soon
-/// as the last of them is done, while the entries are still in the caches (made after
-/// the loop, they came back from memory: at the benchmark's size its samples fell from
-/// 1.12 to 0.49 s in 2000 steps when they were read a second time). The sum is the same
+/// as the last of them is done, while the entries are still in the caches (made in a loop
+/// after the pair loop, they came back from memory: an experiment there reading each
+/// chunk's entries twice took 1.12 s the first time and 0.49 s the second in the
+/// benchmark's 2000 steps on 1 thread, docs/performance.md). The sum is the same
 /// per particle whoever makes it and whenever its inputs are complete, so the bits are
 /// those of a loop after the pair loop.
 #[derive(Default, Debug)]
 struct GatherDeps {
-    /// What the dependencies were made for: the list's generation, the locals, the
-    /// chunk bounds (owner rows of locals and then of other processes' ghosts).
-    made_for: (u64, usize, Vec<usize>),
+    /// What the dependencies were made for: the list's generation and the chunk bounds
+    /// (owner rows of locals, then of other processes' ghosts; the locals' count among
+    /// them).
+    made_for: (u64, Vec<usize>),
     /// Per chunk of owner rows: the chunks of locals it writes (its own, for a chunk of
     /// locals, among them), increasing.
     writes: Vec<Vec<u32>>,
@@ -1850,8 +1824,7 @@ impl GatherDeps {
         bounds: &[usize],
         n_local_chunks: usize,
     ) {
-        let n = p.n_local;
-        if self.made_for.0 == nl.generation && self.made_for.1 == n && self.made_for.2 == bounds {
+        if self.made_for.0 == nl.generation && self.made_for.1 == bounds {
             return;
         }
         let nchunks = bounds.len().saturating_sub(1);
@@ -1891,9 +1864,8 @@ impl GatherDeps {
                 .resize_with(n_local_chunks, || std::sync::atomic::AtomicU32::new(0));
         }
         self.made_for.0 = nl.generation;
-        self.made_for.1 = n;
-        self.made_for.2.clear();
-        self.made_for.2.extend_from_slice(bounds);
+        self.made_for.1.clear();
+        self.made_for.1.extend_from_slice(bounds);
     }
 
     /// Sets every chunk's pending writers, before a pair loop.
@@ -2003,7 +1975,7 @@ unsafe fn gather_chunk_avx2(
         // the first GATHER_SLOTS entries without a branch (past the last, the zero entry:
         // subtracting +0 and R * +0 changes no value, a zero's sign included), so that
         // the loop's exit does not mispredict at every particle; then the rest
-        let base = lower.as_ptr();
+        let entries = lower.as_ptr();
         let mut sub = |p: *const PairForce| {
             let p = p as *const f64;
             a = _mm256_sub_pd(a, _mm256_mul_pd(_mm256_loadu_pd(p), ra));
@@ -2012,13 +1984,13 @@ unsafe fn gather_chunk_avx2(
         for u in 0..GATHER_SLOTS {
             let l = s + u;
             sub(if l < e {
-                base.add(l)
+                entries.add(l)
             } else {
                 &ZERO_ENTRY as *const PairForce
             });
         }
         for l in s + GATHER_SLOTS..e {
-            sub(base.add(l));
+            sub(entries.add(l));
         }
         let mut o = [0.0f64; 6];
         _mm256_storeu_pd(o.as_mut_ptr(), a);
@@ -2030,11 +2002,11 @@ unsafe fn gather_chunk_avx2(
 
 /// What one chunk's end of the force computation found: the walls' worst overlap and the
 /// lowest id with a non-finite force or, after the second half-kick, state, and the
-/// seconds of its parts (gather, body forces and walls, kick).
+/// seconds of its parts (body forces and walls, kicks).
 #[derive(Clone, Copy, Debug)]
 struct ChunkEnd {
     stats: StepStats,
-    seconds: [f64; 3],
+    seconds: [f64; 2],
     /// The next step's initial integration, when made here: as `chunk_moved`.
     moved: (f64, u32),
 }
@@ -2043,7 +2015,7 @@ impl Default for ChunkEnd {
     fn default() -> Self {
         ChunkEnd {
             stats: StepStats::none(),
-            seconds: [0.0; 3],
+            seconds: [0.0; 2],
             moved: (0.0, 0),
         }
     }
@@ -2341,8 +2313,8 @@ mod tests {
     }
 
     /// The sums over lower partners made in the pair loop: every chunk that writes a
-    /// chunk's entries is among its writers (a bed of several chunks, periodic in two
-    /// axes so that pairs tie the first chunks to the last), and in any order of the
+    /// chunk's entries is among its writers (a lattice of several chunks, periodic in all
+    /// three axes so that pairs tie the first chunks to the last), and in any order of the
     /// chunks' kernels each chunk of locals is summed once, after all its writers.
     #[test]
     fn every_chunk_is_summed_once_after_its_writers() {
