@@ -249,6 +249,8 @@ pub struct Simulation {
     skins: Vec<f64>,
     /// The largest list skin of the last build over all processes.
     s_max: f64,
+    /// Scratch: a maximum per block of slots.
+    block_max: Vec<f64>,
     /// Per slot, from the last build: the list radius `R + (s_i - skin) / 2`.
     list_radius: Vec<f64>,
     /// The largest of `list_radius`.
@@ -264,6 +266,16 @@ pub struct Simulation {
     pub(crate) wall_force: Vec<Vec3>,
     /// Whether `wall_force` belongs to the current state (not after a restore).
     pub(crate) wall_force_fresh: bool,
+}
+
+/// Whether slot `s` gets the fast list skin at a build: from its velocity, or after a
+/// restore whose lists are not rebuilt yet (`saved`: the ids listed with the fast skin at
+/// the saved build, sorted) from the saved build's list.
+fn fast_slot(p: &Particles, saved: Option<&[u64]>, dt: f64, skin: f64, s: usize) -> bool {
+    match saved {
+        Some(ids) => ids.binary_search(&p.id[s]).is_ok(),
+        None => crate::skin_check::is_fast(p.v[s], dt, skin),
+    }
 }
 
 /// Per-particle half-step factors of `fix nve/sphere`, `dt/2 / m` and
@@ -314,6 +326,7 @@ impl Simulation {
             kick: Vec::new(),
             skins: Vec::new(),
             s_max: 0.0,
+            block_max: Vec::new(),
             list_radius: Vec::new(),
             l_max: 0.0,
             restored_fast: None,
@@ -429,9 +442,8 @@ impl Simulation {
     /// Whether slot `s` gets the fast list skin at this build: from its velocity, or after
     /// a restore from the saved build's list.
     fn is_fast_slot(&self, s: usize) -> bool {
-        let p = &self.particles;
-        self.saved_fast(s)
-            .unwrap_or_else(|| crate::skin_check::is_fast(p.v[s], self.config.dt, self.config.skin))
+        let (p, c) = (&self.particles, &self.config);
+        fast_slot(p, self.restored_fast.as_deref(), c.dt, c.skin, s)
     }
 
     /// The largest list skin of this build over all processes (before the ghosts are made);
@@ -474,26 +486,42 @@ impl Simulation {
         } else {
             skin
         };
-        let mut lr = std::mem::take(&mut self.list_radius);
-        crate::shared::resize_roomy(&mut lr, slots, 0.0);
-        let mut sk = std::mem::take(&mut self.skins);
-        crate::shared::resize_roomy(&mut sk, n, skin);
-        let mut l_max: f64 = 0.0;
-        for s in 0..slots {
-            let si = if fast > skin && self.is_fast_slot(s) {
-                fast
-            } else {
-                skin
+        crate::shared::resize_roomy(&mut self.list_radius, slots, 0.0);
+        crate::shared::resize_roomy(&mut self.skins, n, skin);
+        let (lr, sk) = (
+            SharedMut::new(&mut self.list_radius[..]),
+            SharedMut::new(&mut self.skins[..]),
+        );
+        let (p, dt) = (&self.particles, self.config.dt);
+        let saved = self.restored_fast.as_deref();
+        let block = crate::neighbor::BLOCK;
+        // per block of slots, the largest list radius (a maximum: the same in any order)
+        crate::awake::map_into(slots.div_ceil(block), &mut self.block_max, 0.0, |b| {
+            let r = b * block..((b + 1) * block).min(slots);
+            // SAFETY: every block writes its own slots.
+            let (lr, sk) = unsafe {
+                (
+                    lr.range(r.start, r.end),
+                    sk.range(r.start.min(n), r.end.min(n)),
+                )
             };
-            // (`r + 0` is `r`: the skin's particles keep their radius exactly)
-            lr[s] = self.particles.radius[s] + 0.5 * (si - skin);
-            l_max = l_max.max(lr[s]);
-            if s < n {
-                sk[s] = si;
+            let mut l_max: f64 = 0.0;
+            for (k, s) in r.enumerate() {
+                let si = if fast > skin && fast_slot(p, saved, dt, skin, s) {
+                    fast
+                } else {
+                    skin
+                };
+                // (`r + 0` is `r`: the skin's particles keep their radius exactly)
+                lr[k] = p.radius[s] + 0.5 * (si - skin);
+                l_max = l_max.max(lr[k]);
+                if s < n {
+                    sk[k] = si;
+                }
             }
-        }
-        self.list_radius = lr;
-        self.skins = sk;
+            l_max
+        });
+        let l_max = self.block_max.iter().fold(0.0f64, |a, &b| a.max(b));
         self.l_max = l_max.max(self.r_max);
     }
 

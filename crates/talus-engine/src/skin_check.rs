@@ -162,13 +162,13 @@ impl SkinCheck {
         let room = (2 * self.most)
             .next_power_of_two()
             .max(4 * crate::neighbor::CHUNK);
-        for (c, m) in self.caches[..chunks].iter_mut().enumerate() {
+        crate::awake::for_each_mut(&mut self.caches[..chunks], |c, m| {
             m.slots.clear();
             m.slots.reserve(room);
             m.index.clear();
             m.index
                 .resize(crate::neighbor::chunk(c, n_local).len(), NOT_YET);
-        }
+        });
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
