@@ -41,6 +41,59 @@ pub struct LammpsData {
     pub atoms: Vec<DataAtom>,
 }
 
+/// Words of a data-file line kept by [`LammpsData::parse`] (more than any line it reads
+/// has; the rest are counted only).
+const WORDS: usize = 12;
+
+/// A line's first [`WORDS`] words and the number of all its words.
+struct Words<'a> {
+    kept: &'a [&'a str],
+    count: usize,
+}
+
+impl<'a> Words<'a> {
+    /// The number of words on the line.
+    fn len(&self) -> usize {
+        self.count
+    }
+}
+
+impl<'a> std::ops::Index<usize> for Words<'a> {
+    type Output = &'a str;
+    fn index(&self, k: usize) -> &&'a str {
+        &self.kept[k]
+    }
+}
+
+/// A hasher for atom ids (a multiplication: ids are not chosen by an adversary, and the
+/// map of a large data file is filled and read once per atom).
+#[derive(Clone, Copy, Default)]
+struct IdHash;
+
+impl std::hash::BuildHasher for IdHash {
+    type Hasher = IdHasher;
+    fn build_hasher(&self) -> IdHasher {
+        IdHasher(0)
+    }
+}
+
+/// [`IdHash`]'s hasher.
+struct IdHasher(u64);
+
+impl std::hash::Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        }
+    }
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0 ^ x).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
+
 fn num<T: std::str::FromStr>(path: &Path, line: usize, what: &str, s: Option<&str>) -> Result<T> {
     let s = s.ok_or_else(|| FormatError::parse(path, line, format!("missing {what}")))?;
     s.parse::<T>().map_err(|_| {
@@ -66,17 +119,35 @@ impl LammpsData {
             .unwrap_or_default();
         let mut n_atoms: Option<usize> = None;
         let mut section: Option<String> = None;
-        let mut by_id: std::collections::HashMap<u64, usize> = Default::default();
+        let mut by_id: std::collections::HashMap<u64, usize, IdHash> = Default::default();
         let mut velocities_seen = 0usize;
         let mut boxes = [false; 3];
         for (k, raw) in lines {
             let ln = k + 1;
-            let line = raw.split('#').next().unwrap_or("").trim();
+            let line = match raw.find('#') {
+                Some(h) => &raw[..h],
+                None => raw,
+            }
+            .trim();
             if line.is_empty() {
                 continue;
             }
-            let words: Vec<&str> = line.split_whitespace().collect();
-            let first_is_number = words[0].parse::<f64>().is_ok();
+            // the line's words (the first WORDS kept, all counted), without an allocation
+            let mut kept = [""; WORDS];
+            let mut count = 0usize;
+            for w in line.split_whitespace() {
+                if count < WORDS {
+                    kept[count] = w;
+                }
+                count += 1;
+            }
+            let words = Words {
+                kept: &kept[..count.min(WORDS)],
+                count,
+            };
+            // (an id parses as an integer first, the cheaper test; an integer is a number)
+            let first_is_number =
+                words[0].parse::<u64>().is_ok() || words[0].parse::<f64>().is_ok();
             if !first_is_number {
                 // a section header
                 let name = words[0];
@@ -446,6 +517,54 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("header says 3 atoms"), "{e}");
+    }
+
+    #[test]
+    fn long_lines_comments_and_duplicates() {
+        // a line of more words than the parser keeps: counted in full
+        let long = SAMPLE.replace(
+            "2 1 0.1 2.5 0.1 0.04 0.03",
+            "2 1 0.1 2.5 0.1 0.04 0.03 0 0 0 1 2 3 4 5",
+        );
+        let e = LammpsData::parse(Path::new("t.data"), &long)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("t.data:13: ") && e.contains("got 15 fields"),
+            "{e}"
+        );
+        // comments end a line anywhere; tabs separate words
+        let commented = SAMPLE.replace(
+            "2 1 0.1 2.5 0.1 0.04 0.03",
+            "2\t1 0.1 2.5 0.1 0.04 0.03 # 9 9 9",
+        );
+        let d = LammpsData::parse(Path::new("t.data"), &commented).unwrap();
+        assert_eq!(d.atoms[1].x, [0.1, 0.04, 0.03]);
+        let twice = SAMPLE.replace("2 1 0.1 2.5 0.1 0.04 0.03", "1 1 0.1 2.5 0.1 0.04 0.03");
+        let e = LammpsData::parse(Path::new("t.data"), &twice)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "t.data:13: atom id 1 appears twice");
+        // many atoms: every velocity finds its atom through the id map
+        let n = 5000u64;
+        let mut text = format!(
+            "t\n\n{n} atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms\n\n"
+        );
+        for k in 0..n {
+            let id = 7 * k + 3;
+            text += &format!("{id} 1 0.1 2.5 0.5 0.5 0.5\n");
+        }
+        text += "\nVelocities\n\n";
+        for k in (0..n).rev() {
+            let id = 7 * k + 3;
+            text += &format!("{id} {k} 0 0 0 0 {id}\n");
+        }
+        let d = LammpsData::parse(Path::new("t.data"), &text).unwrap();
+        assert!(d
+            .atoms
+            .iter()
+            .enumerate()
+            .all(|(k, a)| a.v[0] == k as f64 && a.omega[2] == a.id as f64));
     }
 
     #[test]
