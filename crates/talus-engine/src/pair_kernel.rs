@@ -174,8 +174,9 @@ impl TouchingStore {
 /// Pair kernel over the rows of one chunk of owners (`first..first + fc.len()`): for each
 /// owner, the force and torque of its higher-id partners summed in id order into `fc`,
 /// `tc`, and every pair's `(F, t)` written to `lower` for its partner. `hist` and `live`
-/// are the chunk's pairs' histories and "may be nonzero" flags. Returns the chunk's
-/// contact count and largest overlap.
+/// are the chunk's pairs' histories and "may be nonzero" flags; `zeroed`: `fc` and `tc`
+/// hold zeros already (else they are zeroed first). Returns the chunk's contact count and
+/// largest overlap.
 ///
 /// # Safety
 /// `lower` entries of this chunk's pairs must not be written by any concurrent call.
@@ -194,6 +195,7 @@ pub(crate) unsafe fn pair_rows_chunk(
     t: &mut Touching<'_>,
     update: bool,
     dt: f64,
+    zeroed: bool,
 ) -> StepStats {
     let mut st = StepStats::none();
     // (the gathers index with 32-bit offsets: 3 per slot, 1 per pair)
@@ -202,7 +204,11 @@ pub(crate) unsafe fn pair_rows_chunk(
     } else {
         crate::simd::Level::Scalar
     };
-    let n_touch = find_touching(p, rows, first, hist, live, lower, fc, tc, t, level);
+    if !zeroed {
+        fc.fill(ZERO);
+        tc.fill(ZERO);
+    }
+    let n_touch = find_touching(p, rows, first, hist, live, lower, t, level);
     let mut worst = 0.0f64;
     let c = Chunk {
         p,
@@ -235,8 +241,8 @@ pub(crate) unsafe fn pair_rows_chunk(
     st
 }
 
-/// Pass 1: zeroes the chunk's sums, finds the touching pairs (into `t`, returning their
-/// number) and zeroes history and force of pairs apart that may hold something else.
+/// Pass 1: finds the touching pairs (into `t`, returning their number) and zeroes history
+/// and force of pairs apart that may hold something else.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn find_touching(
@@ -246,15 +252,11 @@ unsafe fn find_touching(
     hist: &mut [Vec3],
     live: &mut [bool],
     lower: &SharedMut<PairForce>,
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
     t: &mut Touching<'_>,
     level: crate::simd::Level,
 ) -> usize {
     let p0 = rows.pair_start[first] as usize;
-    let p1 = rows.pair_start[first + fc.len()] as usize;
-    fc.fill(ZERO);
-    tc.fill(ZERO);
+    let p1 = p0 + hist.len();
     // four spare entries: pairs are written at the end of the list whether they touch
     // or not, four at a time by the vector version
     debug_assert!(t.q.len() >= p1 - p0 + 4);

@@ -224,6 +224,10 @@ pub struct Simulation {
     /// Whether the next step's initial integration is done already (by the end of the
     /// last step's force computation, inside [`Simulation::run`]).
     pre_integrated: bool,
+    /// Whether the locals' force and torque hold zeros for the next force computation's
+    /// sums: the end of the last one, with the next step's integration (so only inside
+    /// [`Simulation::run`], where nothing reads them in between), zeroed them after use.
+    sums_zeroed: bool,
     /// Per chunk: what the end of the force computation found (see [`ChunkEnd`]).
     chunk_ends: Vec<ChunkEnd>,
     /// The locals that may touch a wall before the next build (slots, increasing):
@@ -315,6 +319,7 @@ impl Simulation {
             chunk_moved: Vec::new(),
             movers: Vec::new(),
             pre_integrated: false,
+            sums_zeroed: false,
             chunk_ends: Vec::new(),
             near_walls: Vec::new(),
             near_walls_for: Vec::new(),
@@ -1252,6 +1257,7 @@ impl Simulation {
                 id: &p.id,
             };
             let bounds = &self.chunk_bounds;
+            let zeroed = std::mem::take(&mut self.sums_zeroed);
             // every thread's store is made room for the largest chunk (so that it grows
             // with the lists' largest chunk, not chunk after chunk as threads meet them)
             let most = bounds
@@ -1291,6 +1297,7 @@ impl Simulation {
                             &mut touching,
                             update,
                             dt,
+                            zeroed && c < n_local_chunks,
                         )
                     }
                 });
@@ -1413,6 +1420,10 @@ impl Simulation {
                     let (bad, moved) =
                         kicks_and_drift_chunk(dt, kick, frozen, fc, tc, &xb[r], id, x, v, w, m);
                     end.moved = moved;
+                    // the next step's sums start from these zeros (written while the
+                    // chunk's sums are in this core's caches, not by the pair loop)
+                    fc.fill(ZERO);
+                    tc.fill(ZERO);
                     bad
                 } else {
                     final_integrate_chunk(kick, frozen, fc, tc, x, id, v, w)
@@ -1437,6 +1448,7 @@ impl Simulation {
             }
         }
         self.stats = stats;
+        self.sums_zeroed = then;
         self.wall_force_fresh = true;
         // the loop's time, shared out to its parts as their summed times over the chunks
         // (all of it to the walls' part when nothing was timed)
