@@ -82,7 +82,10 @@ struct IdHasher(u64);
 
 impl std::hash::Hasher for IdHasher {
     fn finish(&self) -> u64 {
-        self.0
+        // (the product's low bits depend on the id's low bits only, and the map indexes by
+        // the low bits: the well-mixed middle bits are rotated down, so that ids spaced
+        // by a power of two do not share buckets)
+        self.0.rotate_left(26)
     }
     fn write(&mut self, bytes: &[u8]) {
         for &b in bytes {
@@ -565,6 +568,11 @@ mod tests {
             .iter()
             .enumerate()
             .all(|(k, a)| a.v[0] == k as f64 && a.omega[2] == a.id as f64));
+        // ids spaced by a power of two hash apart (the low bits of a product repeat)
+        let buckets: std::collections::HashSet<u64> = (0..4096u64)
+            .map(|k| std::hash::BuildHasher::hash_one(&IdHash, k << 20) & 4095)
+            .collect();
+        assert!(buckets.len() > 2000, "{} buckets of 4096", buckets.len());
     }
 
     #[test]
