@@ -1408,6 +1408,46 @@ impl Simulation {
                     );
                     (&near_list[a..b], r.start)
                 });
+                #[cfg(target_arch = "x86_64")]
+                if let (true, Some((near, first))) = (then && crate::simd::use_avx2(), near) {
+                    // the near list's particles get gravity and the walls here; the others
+                    // get gravity in the kicks' pass, which skips the near ones
+                    end.stats =
+                        near_walls_chunk(&view, walls, g, near, first, wh, wf, fc, tc, update, dt);
+                    let walled = Instant::now();
+                    end.seconds[0] = (walled - clock).as_secs_f64();
+                    let mut body = Body {
+                        g,
+                        mass: &mass[r.clone()],
+                        near,
+                        first,
+                    };
+                    let (kick, frozen, id) = (&kick[r.clone()], &frozen[r.clone()], &id[r.clone()]);
+                    // SAFETY: chunk c's own movers; the CPU has AVX2.
+                    let m = unsafe { movers.range(r.start, r.end) };
+                    let (bad, moved) = unsafe {
+                        kicks_and_drift_avx2::<true>(
+                            dt,
+                            kick,
+                            frozen,
+                            fc,
+                            tc,
+                            &xb[r.clone()],
+                            id,
+                            x,
+                            v,
+                            w,
+                            m,
+                            Some(&mut body),
+                        )
+                    };
+                    end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
+                    end.moved = moved;
+                    fc.fill(ZERO);
+                    tc.fill(ZERO);
+                    end.seconds[1] = walled.elapsed().as_secs_f64();
+                    return end;
+                }
                 end.stats = body_forces_chunk(&view, walls, g, near, wh, wf, fc, tc, update, dt);
             }
             let walled = Instant::now();
@@ -1561,7 +1601,7 @@ fn initial_integrate_chunk(
         // SAFETY: the CPU has AVX2.
         return unsafe {
             // (the ids are read only with the final kick)
-            kicks_and_drift_avx2::<false>(dt, kick, frozen, f, t, xb, &[], x, v, w, movers).1
+            kicks_and_drift_avx2::<false>(dt, kick, frozen, f, t, xb, &[], x, v, w, movers, None).1
         };
     }
     let mut moved: f64 = 0.0;
@@ -1638,7 +1678,7 @@ fn kicks_and_drift_chunk(
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
         return unsafe {
-            kicks_and_drift_avx2::<true>(dt, kick, frozen, f, t, xb, id, x, v, w, movers)
+            kicks_and_drift_avx2::<true>(dt, kick, frozen, f, t, xb, id, x, v, w, movers, None)
         };
     }
     let bad = final_integrate_chunk(kick, frozen, f, t, x, id, v, w);
@@ -1670,10 +1710,14 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     v: &mut [Vec3],
     w: &mut [Vec3],
     movers: &mut [u32],
+    mut body: Option<&mut Body>,
 ) -> (Option<u64>, (f64, u32)) {
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
     let n = x.len();
+    let g = body.as_ref().map_or([0.0; 3], |b| b.g);
+    let gv = _mm256_setr_pd(g[0], g[1], g[2], 0.0);
+    let mut next_near = 0;
     let (kick, frozen, f, t, xb, v, w, movers) = (
         &kick[..n],
         &frozen[..n],
@@ -1697,10 +1741,18 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
             _mm256_set1_pd(kick[k].linear),
             _mm256_set1_pd(kick[k].angular),
         );
-        let (fk, tk) = (
-            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
-            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
-        );
+        let (mut fv, tv) = (load3(f[k].as_ptr()), load3(t[k].as_ptr()));
+        if let (true, Some(b)) = (FINAL, body.as_deref_mut()) {
+            // gravity (`f + m g`, lane by lane, as `body_forces_chunk`), unless the
+            // particle is on the near list (which got it, and the walls after it, before)
+            while next_near < b.near.len() && (b.near[next_near] as usize) < b.first + k {
+                next_near += 1;
+            }
+            if next_near == b.near.len() || b.near[next_near] as usize != b.first + k {
+                fv = _mm256_add_pd(fv, _mm256_mul_pd(_mm256_set1_pd(b.mass[k]), gv));
+            }
+        }
+        let (fk, tk) = (_mm256_mul_pd(dtfm, fv), _mm256_mul_pd(dtirotate, tv));
         let x0 = load3(x[k].as_ptr());
         let (mut v1, mut w1) = (load3(v[k].as_ptr()), load3(w[k].as_ptr()));
         if FINAL {
@@ -2062,6 +2114,18 @@ impl Default for ChunkEnd {
 }
 
 /// The particles of one chunk, as the walls read them (indexed from the chunk's first).
+/// What the fused end of a step ([`kicks_and_drift_avx2`] with a body) adds to a chunk's
+/// mobile particles' forces before their kicks: gravity `g` (masses `mass`), except on
+/// the particles of the near list `near` (slots, from the chunk's first slot `first`
+/// on), to which [`near_walls_chunk`] gave gravity and the walls before. (Frozen
+/// particles are left out: their sums are zeroed after the pass.)
+struct Body<'a> {
+    g: Vec3,
+    mass: &'a [f64],
+    near: &'a [u32],
+    first: usize,
+}
+
 struct WallView<'a> {
     radius: &'a [f64],
     mass: &'a [f64],
@@ -2133,6 +2197,43 @@ fn body_forces_chunk(
         }
     }
     worst.nonfinite = bad;
+    worst
+}
+
+/// [`body_forces_chunk`]'s gravity and walls for the mobile particles of the near list
+/// `near` (slots, from the chunk's first slot `first` on) only, in the same order on each
+/// (gravity, then the walls in order; the others get gravity in the kicks' pass, see
+/// [`Body`]). Returns the walls' largest overlap (the finiteness of the forces is not
+/// tested: the kicks' test of the state that follows catches a non-finite force of a
+/// mobile particle).
+#[allow(clippy::too_many_arguments)]
+fn near_walls_chunk(
+    p: &WallView,
+    walls: &[crate::wall::Wall],
+    g: Vec3,
+    near: &[u32],
+    first: usize,
+    wh: &mut [Vec3],
+    wf: &mut [Vec3],
+    fc: &mut [Vec3],
+    tc: &mut [Vec3],
+    update: bool,
+    dt: f64,
+) -> StepStats {
+    let nw = walls.len();
+    let mut worst = StepStats::none();
+    for &k in near {
+        let k = k as usize - first;
+        if p.frozen[k] {
+            continue;
+        }
+        let m = p.mass[k];
+        let (f, tq) = (&mut fc[k], &mut tc[k]);
+        *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
+        let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
+        let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], m, p.id[k]);
+        walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
+    }
     worst
 }
 

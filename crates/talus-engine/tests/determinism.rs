@@ -70,6 +70,31 @@ fn run_gives_the_bits_of_single_steps() {
     assert_eq!(one.neighbor.builds, fused.neighbor.builds);
 }
 
+/// The same with the base's spheres mobile, so that mobile spheres rest on the floor: the
+/// fused end of a step (gravity, the walls on the spheres near them, the kicks) gives the
+/// bits of separate steps.
+#[test]
+fn run_gives_the_bits_of_single_steps_on_a_wall() {
+    let make = || {
+        let data = LammpsData::read(&fixture("c_settle_rough_base").join("data.settle")).unwrap();
+        let mut sim = simulation(&data, &[], [true, true, false], vec![floor()], true);
+        sim.config.neighbor_check = NeighborCheck::default();
+        sim
+    };
+    let mut one = make();
+    for _ in 0..400 {
+        one.step();
+    }
+    let mut fused = make();
+    fused.run(400);
+    let p = &fused.particles;
+    let on_floor = (0..p.len())
+        .filter(|&s| !p.frozen[s] && p.x[s][2] < p.radius[s])
+        .count();
+    assert!(on_floor > 10, "{on_floor} mobile spheres touch the floor");
+    assert_eq!(one.checksum(), fused.checksum());
+}
+
 #[test]
 fn checksum_is_independent_of_sorting() {
     let sums: Vec<u64> = [0, 1, 5]
