@@ -1412,8 +1412,9 @@ impl Simulation {
                 if let (true, Some((near, first))) = (then && crate::simd::use_avx2(), near) {
                     // the near list's particles get gravity and the walls here; the others
                     // get gravity in the kicks' pass, which skips the near ones
+                    let list = Some((near, first));
                     end.stats =
-                        near_walls_chunk(&view, walls, g, near, first, wh, wf, fc, tc, update, dt);
+                        body_forces_chunk(&view, walls, g, list, true, wh, wf, fc, tc, update, dt);
                     let walled = Instant::now();
                     end.seconds[0] = (walled - clock).as_secs_f64();
                     let mut body = Body {
@@ -1448,7 +1449,8 @@ impl Simulation {
                     end.seconds[1] = walled.elapsed().as_secs_f64();
                     return end;
                 }
-                end.stats = body_forces_chunk(&view, walls, g, near, wh, wf, fc, tc, update, dt);
+                end.stats =
+                    body_forces_chunk(&view, walls, g, near, false, wh, wf, fc, tc, update, dt);
             }
             let walled = Instant::now();
             end.seconds[0] = (walled - clock).as_secs_f64();
@@ -2113,11 +2115,10 @@ impl Default for ChunkEnd {
     }
 }
 
-/// The particles of one chunk, as the walls read them (indexed from the chunk's first).
 /// What the fused end of a step ([`kicks_and_drift_avx2`] with a body) adds to a chunk's
 /// mobile particles' forces before their kicks: gravity `g` (masses `mass`), except on
 /// the particles of the near list `near` (slots, from the chunk's first slot `first`
-/// on), to which [`near_walls_chunk`] gave gravity and the walls before. (Frozen
+/// on), to which [`body_forces_chunk`] gave gravity and the walls before. (Frozen
 /// particles are left out: their sums are zeroed after the pass.)
 struct Body<'a> {
     g: Vec3,
@@ -2126,6 +2127,7 @@ struct Body<'a> {
     first: usize,
 }
 
+/// The particles of one chunk, as the walls read them (indexed from the chunk's first).
 struct WallView<'a> {
     radius: &'a [f64],
     mass: &'a [f64],
@@ -2140,6 +2142,10 @@ struct WallView<'a> {
 /// particle with `near` `None`, else, after gravity, only on the mobile ones of the list
 /// `near` (`(slots, first)`: slots of the chunk that starts at slot `first`). Returns the
 /// largest wall overlap and the smallest id with a non-finite force (`contacts` zero).
+/// With `near_only` (and a near list), only the near list's mobile particles, each getting
+/// gravity and then the walls: the others get gravity in the kicks' pass (see [`Body`]),
+/// which also zeroes the frozen ones' sums, and whose test of the state catches a mobile
+/// particle's non-finite force (so it is not tested here).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn body_forces_chunk(
@@ -2147,6 +2153,7 @@ fn body_forces_chunk(
     walls: &[crate::wall::Wall],
     g: Vec3,
     near: Option<(&[u32], usize)>,
+    near_only: bool,
     wh: &mut [Vec3],
     wf: &mut [Vec3],
     fc: &mut [Vec3],
@@ -2162,8 +2169,9 @@ fn body_forces_chunk(
     let (x, v, omega, id) = (&p.x[..n], &p.v[..n], &p.omega[..n], &p.id[..n]);
     let (tc, wh, wf) = (&mut tc[..n], &mut wh[..n * nw], &mut wf[..n * nw]);
     let with_walls = near.is_none();
+    let near_only = near_only && !with_walls;
     let mut bad = None;
-    for k in 0..n {
+    for k in 0..if near_only { 0 } else { n } {
         if frozen[k] {
             fc[k] = ZERO;
             tc[k] = ZERO;
@@ -2189,51 +2197,18 @@ fn body_forces_chunk(
             }
             let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
             let (f, tq) = (&mut fc[k], &mut tc[k]);
-            let q = (x[k], v[k], omega[k], radius[k], mass[k], id[k]);
+            let m = mass[k];
+            if near_only {
+                *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
+            }
+            let q = (x[k], v[k], omega[k], radius[k], m, id[k]);
             walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
-            if !finite(f, tq) {
+            if !near_only && !finite(f, tq) {
                 bad = min_id(bad, Some(id[k]));
             }
         }
     }
     worst.nonfinite = bad;
-    worst
-}
-
-/// [`body_forces_chunk`]'s gravity and walls for the mobile particles of the near list
-/// `near` (slots, from the chunk's first slot `first` on) only, in the same order on each
-/// (gravity, then the walls in order; the others get gravity in the kicks' pass, see
-/// [`Body`]). Returns the walls' largest overlap (the finiteness of the forces is not
-/// tested: the kicks' test of the state that follows catches a non-finite force of a
-/// mobile particle).
-#[allow(clippy::too_many_arguments)]
-fn near_walls_chunk(
-    p: &WallView,
-    walls: &[crate::wall::Wall],
-    g: Vec3,
-    near: &[u32],
-    first: usize,
-    wh: &mut [Vec3],
-    wf: &mut [Vec3],
-    fc: &mut [Vec3],
-    tc: &mut [Vec3],
-    update: bool,
-    dt: f64,
-) -> StepStats {
-    let nw = walls.len();
-    let mut worst = StepStats::none();
-    for &k in near {
-        let k = k as usize - first;
-        if p.frozen[k] {
-            continue;
-        }
-        let m = p.mass[k];
-        let (f, tq) = (&mut fc[k], &mut tc[k]);
-        *f = [f[0] + m * g[0], f[1] + m * g[1], f[2] + m * g[2]];
-        let (h, fw) = (&mut wh[k * nw..(k + 1) * nw], &mut wf[k * nw..(k + 1) * nw]);
-        let q = (p.x[k], p.v[k], p.omega[k], p.radius[k], m, p.id[k]);
-        walls_on(walls, q, h, fw, f, tq, update, dt, &mut worst);
-    }
     worst
 }
 
