@@ -945,18 +945,19 @@ impl Simulation {
                     movers.range(r.start, r.end),
                 )
             };
-            initial_integrate_chunk(
-                dt,
-                &kick[r.clone()],
-                &frozen[r.clone()],
-                &f[r.clone()],
-                &t[r.clone()],
-                &xb[r],
+            let mut own = Integrand {
+                kick: &kick[r.clone()],
+                frozen: &frozen[r.clone()],
+                f: &f[r.clone()],
+                t: &t[r.clone()],
+                xb: &xb[r],
+                // (the ids are read only with the final kick)
+                id: &[],
                 x,
                 v,
                 w,
-                m,
-            )
+            };
+            initial_integrate_chunk(dt, &mut own, m)
         });
         self.largest_moved()
     }
@@ -1373,6 +1374,9 @@ impl Simulation {
             crate::shared::resize_roomy(&mut self.movers, n, 0);
         }
         let movers = SharedMut::new(&mut self.movers[..if then { n } else { 0 }]);
+        // inside `run`, with the vector kicks and the walls' near list, the kicks' pass adds
+        // gravity to the particles off the list (see [`Body`])
+        let gravity_in_kicks = then && near && crate::simd::use_avx2();
         crate::awake::map_into(nchunks, &mut self.chunk_ends, ChunkEnd::default(), |c| {
             let r = chunk(c, n);
             let mut end = ChunkEnd::default();
@@ -1390,7 +1394,7 @@ impl Simulation {
                     wall_force.range(r.start * nw, r.end * nw),
                 )
             };
-            {
+            let near = {
                 let view = WallView {
                     radius: &radius[r.clone()],
                     mass: &mass[r.clone()],
@@ -1408,59 +1412,47 @@ impl Simulation {
                     );
                     (&near_list[a..b], r.start)
                 });
-                #[cfg(target_arch = "x86_64")]
-                if let (true, Some((near, first))) = (then && crate::simd::use_avx2(), near) {
-                    // the near list's particles get gravity and the walls here; the others
-                    // get gravity in the kicks' pass, which skips the near ones
-                    let list = Some((near, first));
-                    end.stats =
-                        body_forces_chunk(&view, walls, g, list, true, wh, wf, fc, tc, update, dt);
-                    let walled = Instant::now();
-                    end.seconds[0] = (walled - clock).as_secs_f64();
-                    let mut body = Body {
-                        g,
-                        mass: &mass[r.clone()],
-                        near,
-                        first,
-                    };
-                    let (kick, frozen, id) = (&kick[r.clone()], &frozen[r.clone()], &id[r.clone()]);
-                    // SAFETY: chunk c's own movers; the CPU has AVX2.
-                    let m = unsafe { movers.range(r.start, r.end) };
-                    let (bad, moved) = unsafe {
-                        kicks_and_drift_avx2::<true>(
-                            dt,
-                            kick,
-                            frozen,
-                            fc,
-                            tc,
-                            &xb[r.clone()],
-                            id,
-                            x,
-                            v,
-                            w,
-                            m,
-                            Some(&mut body),
-                        )
-                    };
-                    end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
-                    end.moved = moved;
-                    fc.fill(ZERO);
-                    tc.fill(ZERO);
-                    end.seconds[1] = walled.elapsed().as_secs_f64();
-                    return end;
-                }
-                end.stats =
-                    body_forces_chunk(&view, walls, g, near, false, wh, wf, fc, tc, update, dt);
-            }
+                end.stats = body_forces_chunk(
+                    &view,
+                    walls,
+                    g,
+                    near,
+                    gravity_in_kicks,
+                    wh,
+                    wf,
+                    fc,
+                    tc,
+                    update,
+                    dt,
+                );
+                near
+            };
             let walled = Instant::now();
             end.seconds[0] = (walled - clock).as_secs_f64();
             if finish {
                 let (kick, frozen, id) = (&kick[r.clone()], &frozen[r.clone()], &id[r.clone()]);
+                let mut own = Integrand {
+                    kick,
+                    frozen,
+                    f: fc,
+                    t: tc,
+                    xb: &xb[r.clone()],
+                    id,
+                    x,
+                    v,
+                    w,
+                };
                 let bad = if then {
                     // SAFETY: chunk c's own movers.
                     let m = unsafe { movers.range(r.start, r.end) };
-                    let (bad, moved) =
-                        kicks_and_drift_chunk(dt, kick, frozen, fc, tc, &xb[r], id, x, v, w, m);
+                    // (the particles off the near list get gravity in the kicks' pass)
+                    let body = near.filter(|_| gravity_in_kicks).map(|(near, first)| Body {
+                        g,
+                        mass: &mass[r.clone()],
+                        near,
+                        first,
+                    });
+                    let (bad, moved) = kicks_and_drift_chunk(dt, &mut own, m, body.as_ref());
                     end.moved = moved;
                     // the next step's sums start from these zeros (written while the
                     // chunk's sums are in this core's caches, not by the pair loop)
@@ -1468,7 +1460,7 @@ impl Simulation {
                     tc.fill(ZERO);
                     bad
                 } else {
-                    final_integrate_chunk(kick, frozen, fc, tc, x, id, v, w)
+                    final_integrate_chunk(&mut own)
                 };
                 end.stats.nonfinite = min_id(end.stats.nonfinite, bad);
                 end.seconds[1] = walled.elapsed().as_secs_f64();
@@ -1585,27 +1577,14 @@ fn min_id(a: Option<u64>, b: Option<u64>) -> Option<u64> {
 /// `fix nve/sphere` initial integration of one chunk; returns its largest squared
 /// displacement since the last build.
 #[inline(never)]
-#[allow(clippy::too_many_arguments)]
-fn initial_integrate_chunk(
-    dt: f64,
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    xb: &[Vec3],
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-    movers: &mut [u32],
-) -> (f64, u32) {
+fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> (f64, u32) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe {
-            // (the ids are read only with the final kick)
-            kicks_and_drift_avx2::<false>(dt, kick, frozen, f, t, xb, &[], x, v, w, movers, None).1
-        };
+        return unsafe { kicks_and_drift_avx2::<false>(dt, c, movers, None).1 };
     }
+    let (kick, frozen, f, t, xb) = (c.kick, c.frozen, c.f, c.t, c.xb);
+    let (x, v, w) = (&mut *c.x, &mut *c.v, &mut *c.w);
     let mut moved: f64 = 0.0;
     let mut count = 0;
     for k in 0..x.len() {
@@ -1662,75 +1641,62 @@ fn note_mover(movers: &mut [u32], count: usize, k: usize, d2: f64) -> usize {
 /// particles: the same operations on each particle in the same order (the second
 /// half-kick, the finiteness test, the next first half-kick and drift, the movers' test),
 /// so the same bits and results as the two calls.
-#[allow(clippy::too_many_arguments)]
+///
+/// With `body` (only where the vector kernels are used), the forces still lack gravity
+/// off `body`'s near list, which the pass adds first ([`Body`]).
 fn kicks_and_drift_chunk(
     dt: f64,
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    xb: &[Vec3],
-    id: &[u64],
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
+    c: &mut Integrand,
     movers: &mut [u32],
+    body: Option<&Body>,
 ) -> (Option<u64>, (f64, u32)) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe {
-            kicks_and_drift_avx2::<true>(dt, kick, frozen, f, t, xb, id, x, v, w, movers, None)
-        };
+        return unsafe { kicks_and_drift_avx2::<true>(dt, c, movers, body) };
     }
-    let bad = final_integrate_chunk(kick, frozen, f, t, x, id, v, w);
-    (
-        bad,
-        initial_integrate_chunk(dt, kick, frozen, f, t, xb, x, v, w, movers),
-    )
+    assert!(
+        body.is_none(),
+        "gravity in the kicks' pass needs the vector kicks"
+    );
+    let bad = final_integrate_chunk(c);
+    (bad, initial_integrate_chunk(dt, c, movers))
 }
 
 /// [`kicks_and_drift_chunk`] (`FINAL`) or [`initial_integrate_chunk`] alone with each
 /// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
 /// finiteness sum and `|d|^2` in scalar order, as the scalar code). Without `FINAL`, `id`
-/// is not read and no particle is reported.
+/// is not read and no particle is reported; with `FINAL` and `body`, the forces get
+/// gravity off `body`'s near list first ([`Body`]).
 ///
 /// # Safety
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     dt: f64,
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    xb: &[Vec3],
-    id: &[u64],
-    x: &mut [Vec3],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
+    c: &mut Integrand,
     movers: &mut [u32],
-    mut body: Option<&mut Body>,
+    body: Option<&Body>,
 ) -> (Option<u64>, (f64, u32)) {
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
-    let n = x.len();
-    let g = body.as_ref().map_or([0.0; 3], |b| b.g);
+    let n = c.x.len();
+    let g = body.map_or([0.0; 3], |b| b.g);
     let gv = _mm256_setr_pd(g[0], g[1], g[2], 0.0);
     let mut next_near = 0;
+    let x = &mut *c.x;
     let (kick, frozen, f, t, xb, v, w, movers) = (
-        &kick[..n],
-        &frozen[..n],
-        &f[..n],
-        &t[..n],
-        &xb[..n],
-        &mut v[..n],
-        &mut w[..n],
+        &c.kick[..n],
+        &c.frozen[..n],
+        &c.f[..n],
+        &c.t[..n],
+        &c.xb[..n],
+        &mut c.v[..n],
+        &mut c.w[..n],
         &mut movers[..n],
     );
-    let id = if FINAL { &id[..n] } else { id };
+    let id = if FINAL { &c.id[..n] } else { c.id };
     let dtv = _mm256_set1_pd(dt);
     let mut bad: Option<u64> = None;
     let mut moved: f64 = 0.0;
@@ -1744,7 +1710,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
             _mm256_set1_pd(kick[k].angular),
         );
         let (mut fv, tv) = (load3(f[k].as_ptr()), load3(t[k].as_ptr()));
-        if let (true, Some(b)) = (FINAL, body.as_deref_mut()) {
+        if let (true, Some(b)) = (FINAL, body) {
             // gravity (`f + m g`, lane by lane, as `body_forces_chunk`), unless the
             // particle is on the near list (which got it, and the walls after it, before)
             while next_near < b.near.len() && (b.near[next_near] as usize) < b.first + k {
@@ -1787,22 +1753,14 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
 /// with a non-finite state.
 #[inline(never)]
-#[allow(clippy::too_many_arguments)]
-fn final_integrate_chunk(
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    x: &[Vec3],
-    id: &[u64],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-) -> Option<u64> {
+fn final_integrate_chunk(c: &mut Integrand) -> Option<u64> {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
-        return unsafe { final_integrate_avx2(kick, frozen, f, t, x, id, v, w) };
+        return unsafe { final_integrate_avx2(c) };
     }
+    let (kick, frozen, f, t, x, id) = (c.kick, c.frozen, c.f, c.t, &*c.x, c.id);
+    let (v, w) = (&mut *c.v, &mut *c.w);
     let mut bad: Option<u64> = None;
     for k in 0..v.len() {
         if frozen[k] {
@@ -1831,28 +1789,19 @@ fn final_integrate_chunk(
 /// The CPU must have AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn final_integrate_avx2(
-    kick: &[Kick],
-    frozen: &[bool],
-    f: &[Vec3],
-    t: &[Vec3],
-    x: &[Vec3],
-    id: &[u64],
-    v: &mut [Vec3],
-    w: &mut [Vec3],
-) -> Option<u64> {
+unsafe fn final_integrate_avx2(c: &mut Integrand) -> Option<u64> {
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
-    let n = v.len();
+    let n = c.v.len();
+    let v = &mut *c.v;
     let (kick, frozen, f, t, x, id, w) = (
-        &kick[..n],
-        &frozen[..n],
-        &f[..n],
-        &t[..n],
-        &x[..n],
-        &id[..n],
-        &mut w[..n],
+        &c.kick[..n],
+        &c.frozen[..n],
+        &c.f[..n],
+        &c.t[..n],
+        &c.x[..n],
+        &c.id[..n],
+        &mut c.w[..n],
     );
     let mut bad: Option<u64> = None;
     for k in 0..n {
@@ -2113,6 +2062,23 @@ impl Default for ChunkEnd {
             moved: (0.0, 0),
         }
     }
+}
+
+/// One chunk's particles as the integrations read and move them (every slice the
+/// chunk's, from its first slot): half-step factors, frozen flags, forces, torques,
+/// positions at the last build (for the movers' test) and ids (read only with the final
+/// kick, for the finiteness test), and the positions, velocities and angular velocities
+/// they move.
+struct Integrand<'a> {
+    kick: &'a [Kick],
+    frozen: &'a [bool],
+    f: &'a [Vec3],
+    t: &'a [Vec3],
+    xb: &'a [Vec3],
+    id: &'a [u64],
+    x: &'a mut [Vec3],
+    v: &'a mut [Vec3],
+    w: &'a mut [Vec3],
 }
 
 /// What the fused end of a step ([`kicks_and_drift_avx2`] with a body) adds to a chunk's
