@@ -1509,21 +1509,7 @@ pub fn build_periodic_ghosts(
         if !periodic[a] {
             continue;
         }
-        let l = hi[a] - lo[a];
-        let n_now = p.n_slots();
-        for s in 0..n_now {
-            let c = p.x[s][a] + p.shift[s][a];
-            if c < lo[a] + halo {
-                let mut sh = p.shift[s];
-                sh[a] += l;
-                p.push_ghost(s, sh);
-            }
-            if c >= hi[a] - halo {
-                let mut sh = p.shift[s];
-                sh[a] -= l;
-                p.push_ghost(s, sh);
-            }
-        }
+        p.push_images(a, lo[a], hi[a], halo);
     }
 }
 

@@ -103,6 +103,10 @@ pub struct Particles {
     /// [`Particles::data_slot`]).
     #[serde(skip)]
     images_of_remote: Vec<u32>,
+    /// Scratch of [`Particles::push_images`]: images per block of slots, then where each
+    /// block's go.
+    #[serde(skip)]
+    image_counts: Vec<usize>,
 }
 
 impl Particles {
@@ -336,6 +340,141 @@ impl Particles {
         self.copy_from.push(src as u32);
     }
 
+    /// Appends the periodic images across axis `a` (box `lo..hi` along it) of the slots
+    /// present that lie within `halo` of a face, as [`Particles::push_ghost`] would slot
+    /// after slot (the image past `lo`, then the one past `hi`): the same slots in the
+    /// same order, counted and then written in parallel over blocks of slots.
+    pub fn push_images(&mut self, a: usize, lo: f64, hi: f64, halo: f64) {
+        let n = self.n_slots();
+        let l = hi - lo;
+        let sides = |s: usize| {
+            let c = self.x[s][a] + self.shift[s][a];
+            (c < lo + halo, c >= hi - halo)
+        };
+        // (images of ghosts from other processes are listed for their updates: serially)
+        if self.source.contains(&NONE) {
+            for s in 0..n {
+                let c = self.x[s][a] + self.shift[s][a];
+                for (on, d) in [(c < lo + halo, l), (c >= hi - halo, -l)] {
+                    if on {
+                        let mut sh = self.shift[s];
+                        sh[a] += d;
+                        self.push_ghost(s, sh);
+                    }
+                }
+            }
+            return;
+        }
+        let block = crate::neighbor::BLOCK;
+        let blocks = n.div_ceil(block);
+        let mut counts = std::mem::take(&mut self.image_counts);
+        crate::awake::map_into(blocks, &mut counts, 0usize, |b| {
+            (b * block..((b + 1) * block).min(n))
+                .map(|s| {
+                    let (below, above) = sides(s);
+                    below as usize + above as usize
+                })
+                .sum()
+        });
+        let mut at = n;
+        for c in &mut counts[..blocks] {
+            let k = *c;
+            *c = at;
+            at += k;
+        }
+        let (total, extra) = (at, at - n);
+        self.reserve(extra);
+        {
+            use crate::shared::SharedMut;
+            use std::mem::MaybeUninit;
+            // each array's slots and its room past them (written once, with no defaults
+            // first: the writes are the cost), taken in with `set_len` below
+            fn split<T>(v: &mut Vec<T>, extra: usize) -> (&[T], SharedMut<'_, MaybeUninit<T>>) {
+                let n = v.len();
+                assert!(v.capacity() >= n + extra);
+                let p = v.as_mut_ptr();
+                // SAFETY: `0..n` is initialised, `n..n + extra` within the capacity, and the
+                // two do not overlap (the standard library's unstable
+                // `split_at_spare_mut`).
+                unsafe {
+                    (
+                        std::slice::from_raw_parts(p, n),
+                        SharedMut::new(std::slice::from_raw_parts_mut(
+                            p.add(n) as *mut MaybeUninit<T>,
+                            extra,
+                        )),
+                    )
+                }
+            }
+            let (head_id, id) = split(&mut self.id, extra);
+            let (head_kind, kind) = split(&mut self.kind, extra);
+            let (head_radius, radius) = split(&mut self.radius, extra);
+            let (head_mass, mass) = split(&mut self.mass, extra);
+            let (head_x, x) = split(&mut self.x, extra);
+            let (head_v, v) = split(&mut self.v, extra);
+            let (head_omega, omega) = split(&mut self.omega, extra);
+            let (_, force) = split(&mut self.force, extra);
+            let (_, torque) = split(&mut self.torque, extra);
+            let (head_frozen, frozen) = split(&mut self.frozen, extra);
+            let (head_shift, shift) = split(&mut self.shift, extra);
+            let (head_source, source) = split(&mut self.source, extra);
+            let (_, copy_from) = split(&mut self.copy_from, extra);
+            let starts = &counts[..blocks];
+            crate::awake::for_each_index(blocks, |b| {
+                let mut g = starts[b] - n;
+                for s in b * block..((b + 1) * block).min(n) {
+                    let c = head_x[s][a] + head_shift[s][a];
+                    for (on, d) in [(c < lo + halo, l), (c >= hi - halo, -l)] {
+                        if !on {
+                            continue;
+                        }
+                        let mut sh = head_shift[s];
+                        sh[a] += d;
+                        // SAFETY: block b writes its own images, from `starts[b]` up to
+                        // the next block's start.
+                        unsafe {
+                            id.get_mut(g).write(head_id[s]);
+                            kind.get_mut(g).write(head_kind[s]);
+                            radius.get_mut(g).write(head_radius[s]);
+                            mass.get_mut(g).write(head_mass[s]);
+                            x.get_mut(g).write(head_x[s]);
+                            v.get_mut(g).write(head_v[s]);
+                            omega.get_mut(g).write(head_omega[s]);
+                            force.get_mut(g).write(ZERO);
+                            torque.get_mut(g).write(ZERO);
+                            frozen.get_mut(g).write(head_frozen[s]);
+                            shift.get_mut(g).write(sh);
+                            source.get_mut(g).write(head_source[s]);
+                            copy_from.get_mut(g).write(s as u32);
+                        }
+                        g += 1;
+                    }
+                }
+                // (every entry of the block's room written: what `set_len` relies on)
+                let next = starts.get(b + 1).copied().unwrap_or(total);
+                assert_eq!(g + n, next, "images counted and written alike");
+            });
+        }
+        // SAFETY: entries `n..total` of every array were written above (the blocks'
+        // images cover them: the counts and the writes test the same conditions).
+        unsafe {
+            self.id.set_len(total);
+            self.kind.set_len(total);
+            self.radius.set_len(total);
+            self.mass.set_len(total);
+            self.x.set_len(total);
+            self.v.set_len(total);
+            self.omega.set_len(total);
+            self.force.set_len(total);
+            self.torque.set_len(total);
+            self.frozen.set_len(total);
+            self.shift.set_len(total);
+            self.source.set_len(total);
+            self.copy_from.set_len(total);
+        }
+        self.image_counts = counts;
+    }
+
     /// Appends a ghost received from another process (no local source).
     pub fn push_remote_ghost(&mut self, q: &ParticleInit) {
         self.id.push(q.id);
@@ -435,6 +574,95 @@ mod tests {
             v: ZERO,
             omega: ZERO,
             frozen: false,
+        }
+    }
+
+    /// The slots' arrays that ghosts fill, for comparisons.
+    #[allow(clippy::type_complexity)]
+    fn ghost_fields(
+        p: &Particles,
+    ) -> (
+        Vec<u64>,
+        Vec<u32>,
+        Vec<f64>,
+        Vec<Vec3>,
+        Vec<Vec3>,
+        Vec<Vec3>,
+        Vec<bool>,
+        Vec<Vec3>,
+        Vec<u32>,
+        Vec<u32>,
+        Vec<u32>,
+    ) {
+        (
+            p.id.clone(),
+            p.kind.clone(),
+            p.radius.iter().chain(&p.mass).copied().collect(),
+            p.x.clone(),
+            p.v.iter().chain(&p.omega).copied().collect(),
+            p.force.iter().chain(&p.torque).copied().collect(),
+            p.frozen.clone(),
+            p.shift.clone(),
+            p.source.clone(),
+            p.copy_from.clone(),
+            p.images_of_remote.clone(),
+        )
+    }
+
+    /// The images of two periodic axes made in parallel blocks are the slots, in the order,
+    /// that one `push_ghost` after another makes (with and without a ghost from another
+    /// process, whose images go the serial way).
+    #[test]
+    fn images_are_the_pushed_ghosts() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = 3 * crate::neighbor::BLOCK + 77;
+        let mut base = Particles::new(0);
+        for i in 0..n {
+            let mut q = p(i as u64 + 1, 0.0);
+            q.x = [rnd() * 2.0, rnd(), rnd() * 3.0];
+            q.v = [rnd(), rnd(), rnd()];
+            q.omega = [rnd(), rnd(), rnd()];
+            q.kind = (i % 3) as u32;
+            q.mass = 1.0 + rnd();
+            q.radius = 0.05 + 0.01 * rnd();
+            q.frozen = i % 7 == 0;
+            base.push(&q);
+        }
+        let (lo, hi, halo) = ([0.0, 0.0, 0.0], [2.0, 1.0, 3.0], 0.2);
+        for remote in [false, true] {
+            let mut a = base.clone();
+            if remote {
+                let mut q = p(10 * n as u64, 0.0);
+                q.x = [0.1, 0.05, 1.0];
+                a.push_remote_ghost(&q);
+            }
+            let mut b = a.clone();
+            for ax in [0, 1] {
+                a.push_images(ax, lo[ax], hi[ax], halo);
+                for s in 0..b.n_slots() {
+                    let c = b.x[s][ax] + b.shift[s][ax];
+                    let l = hi[ax] - lo[ax];
+                    for (on, d) in [(c < lo[ax] + halo, l), (c >= hi[ax] - halo, -l)] {
+                        if on {
+                            let mut sh = b.shift[s];
+                            sh[ax] += d;
+                            b.push_ghost(s, sh);
+                        }
+                    }
+                }
+            }
+            assert!(
+                a.n_slots() > n + n / 3,
+                "images on both axes and their corners"
+            );
+            assert_eq!(ghost_fields(&a), ghost_fields(&b), "remote: {remote}");
+            assert_eq!(a.images_of_remote.is_empty(), !remote);
         }
     }
 
