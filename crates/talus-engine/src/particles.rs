@@ -343,7 +343,8 @@ impl Particles {
     /// Appends the periodic images across axis `a` (box `lo..hi` along it) of the slots
     /// present that lie within `halo` of a face, as [`Particles::push_ghost`] would slot
     /// after slot (the image past `lo`, then the one past `hi`): the same slots in the
-    /// same order, counted and then written in parallel over blocks of slots.
+    /// same order, counted and then written in parallel over blocks of slots, and the
+    /// images of ghosts from other processes listed as it lists them.
     pub fn push_images(&mut self, a: usize, lo: f64, hi: f64, halo: f64) {
         let n = self.n_slots();
         let l = hi - lo;
@@ -351,20 +352,6 @@ impl Particles {
             let c = self.x[s][a] + self.shift[s][a];
             (c < lo + halo, c >= hi - halo)
         };
-        // (images of ghosts from other processes are listed for their updates: serially)
-        if self.source.contains(&NONE) {
-            for s in 0..n {
-                let c = self.x[s][a] + self.shift[s][a];
-                for (on, d) in [(c < lo + halo, l), (c >= hi - halo, -l)] {
-                    if on {
-                        let mut sh = self.shift[s];
-                        sh[a] += d;
-                        self.push_ghost(s, sh);
-                    }
-                }
-            }
-            return;
-        }
         let block = crate::neighbor::BLOCK;
         let blocks = n.div_ceil(block);
         let mut counts = std::mem::take(&mut self.image_counts);
@@ -471,6 +458,15 @@ impl Particles {
             self.shift.set_len(total);
             self.source.set_len(total);
             self.copy_from.set_len(total);
+        }
+        // the images of ghosts from other processes, listed for their updates (as
+        // `push_ghost` lists them: an image's source is its parent's)
+        if self.source[..n].contains(&NONE) {
+            for g in n..total {
+                if self.source[g] == NONE {
+                    self.images_of_remote.push(g as u32);
+                }
+            }
         }
         self.image_counts = counts;
     }
@@ -610,8 +606,8 @@ mod tests {
     }
 
     /// The images of two periodic axes made in parallel blocks are the slots, in the order,
-    /// that one `push_ghost` after another makes (with and without a ghost from another
-    /// process, whose images go the serial way).
+    /// that one `push_ghost` after another makes, with and without a ghost from another
+    /// process (whose images are listed for their updates).
     #[test]
     fn images_are_the_pushed_ghosts() {
         let mut state = 0x2545_f491_4f6c_dd1du64;
