@@ -348,18 +348,18 @@ impl Particles {
     pub fn push_images(&mut self, a: usize, lo: f64, hi: f64, halo: f64) {
         let n = self.n_slots();
         let l = hi - lo;
-        let sides = |s: usize| {
-            let c = self.x[s][a] + self.shift[s][a];
-            (c < lo + halo, c >= hi - halo)
-        };
+        // the faces a slot at coordinate `c` (shift included) is imaged across, with the
+        // images' shift along `a`, in `push_ghost` order: what the counts and the writes
+        // both test
+        let faces = move |c: f64| [(c < lo + halo, l), (c >= hi - halo, -l)];
         let block = crate::neighbor::BLOCK;
         let blocks = n.div_ceil(block);
         let mut counts = std::mem::take(&mut self.image_counts);
         crate::awake::map_into(blocks, &mut counts, 0usize, |b| {
             (b * block..((b + 1) * block).min(n))
                 .map(|s| {
-                    let (below, above) = sides(s);
-                    below as usize + above as usize
+                    let f = faces(self.x[s][a] + self.shift[s][a]);
+                    f[0].0 as usize + f[1].0 as usize
                 })
                 .sum()
         });
@@ -410,8 +410,7 @@ impl Particles {
             crate::awake::for_each_index(blocks, |b| {
                 let mut g = starts[b] - n;
                 for s in b * block..((b + 1) * block).min(n) {
-                    let c = head_x[s][a] + head_shift[s][a];
-                    for (on, d) in [(c < lo + halo, l), (c >= hi - halo, -l)] {
+                    for (on, d) in faces(head_x[s][a] + head_shift[s][a]) {
                         if !on {
                             continue;
                         }
@@ -443,7 +442,8 @@ impl Particles {
             });
         }
         // SAFETY: entries `n..total` of every array were written above (the blocks'
-        // images cover them: the counts and the writes test the same conditions).
+        // images cover them: the counts and the writes test the same `faces`, and each
+        // block checked that it filled its room).
         unsafe {
             self.id.set_len(total);
             self.kind.set_len(total);
