@@ -267,7 +267,7 @@ macro_rules! unlisted_near_for {
             s_i: f64,
             out: &mut Vec<u32>,
         ) {
-            self.unlisted_near_with(p, i, r, extra, s_i, out, $scan)
+            self.unlisted_near_with(p, i, r, extra, s_i, out, $scan, true)
         }
     };
 }
@@ -319,7 +319,22 @@ impl NeighborList {
             }
             crate::simd::Level::Scalar => {}
         }
-        self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar)
+        self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar, true)
+    }
+
+    /// [`NeighborList::unlisted_near`] scanning the whole box of cells around the reach
+    /// (no run cut to its sphere), for tests.
+    #[cfg(test)]
+    pub(crate) fn unlisted_near_whole_box(
+        &self,
+        p: &Particles,
+        i: usize,
+        r_max: f64,
+        extra: f64,
+        s_i: f64,
+        out: &mut Vec<u32>,
+    ) {
+        self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar, false)
     }
 
     unlisted_near_for!(unlisted_near_avx512, "avx2,avx512f,avx512vl", Scan::Avx512);
@@ -336,6 +351,7 @@ impl NeighborList {
         s_i: f64,
         out: &mut Vec<u32>,
         scan: Scan,
+        trim: bool,
     ) {
         let (dims, axes, lo) = (self.grid_dims, self.grid_axes, self.grid_origin);
         let (x0, sh) = (p.x_at_build[i], p.shift[i]);
@@ -390,25 +406,80 @@ impl NeighborList {
         // (runs of a few cells, scanned in pieces that fit the buffer)
         const PIECE: usize = 60;
         let mut hits = [0u32; PIECE + SCAN_SPARE];
-        for z in z0c..=z1c {
-            for y in y0c..=y1c {
-                let row = (z * dims[1] + y) * dims[0];
-                let (mut s0, s1) = (
-                    self.cell_start[row + x0c] as usize,
-                    self.cell_start[row + x1c + 1] as usize,
-                );
-                while s0 < s1 {
-                    let e = (s0 + PIECE).min(s1);
-                    // SAFETY: the features checked by the caller; `hits` has room for the
-                    // piece and the compress-stores' spare entries.
-                    let n =
-                        unsafe { scan_run(scan, bi, ri, extra, &self.binned, s0, e, &mut hits, 0) };
-                    for &k in &hits[..n] {
-                        keep(k, out);
-                    }
-                    s0 = e;
+        let mut scan_pieces = |mut s0: usize, s1: usize, out: &mut Vec<u32>| {
+            while s0 < s1 {
+                let e = (s0 + PIECE).min(s1);
+                // SAFETY: the features checked by the caller; `hits` has room for the
+                // piece and the compress-stores' spare entries.
+                let n = unsafe { scan_run(scan, bi, ri, extra, &self.binned, s0, e, &mut hits, 0) };
+                for &k in &hits[..n] {
+                    keep(k, out);
                 }
+                s0 = e;
             }
+        };
+        // The runs of cells along the fastest axis within the box of the reach, cut to the
+        // reach's sphere: a row of cells whose slab across the two slower axes lies
+        // farther than the reach is left out, the others keep the cells within the
+        // reach's chord (the bounds widened against rounding: a slot lies within its
+        // cell's bounds give or take far less). Their binned entries are fetched before
+        // any run is scanned.
+        let (cell, pad) = (self.cell_size, 1e-9 * self.cell_size);
+        let gap = |c: usize, a: usize| {
+            let (l, h) = (
+                lo[a] + c as f64 * cell - pad,
+                lo[a] + (c + 1) as f64 * cell + pad,
+            );
+            (l - bi[a]).max(bi[a] - h).max(0.0)
+        };
+        let mut runs = [(0u32, 0u32); NEAR_RUNS];
+        let mut n_runs = 0;
+        let (a0, reach2) = (axes[0], reach * reach);
+        for z in z0c..=z1c {
+            let dz = gap(z, axes[2]);
+            for y in y0c..=y1c {
+                let dy = gap(y, axes[1]);
+                let left = reach2 - (dz * dz + dy * dy);
+                let row = (z * dims[1] + y) * dims[0];
+                let (c0, c1) = if n_runs == NEAR_RUNS || !trim {
+                    // (more rows than room: the rest whole)
+                    (x0c, x1c)
+                } else if left < 0.0 {
+                    continue;
+                } else {
+                    let w = left.sqrt() * (1.0 + 1e-9) + pad;
+                    (
+                        cell_index((bi[a0] - w - lo[a0]) * inv, dims[0]).max(x0c),
+                        cell_index((bi[a0] + w - lo[a0]) * inv, dims[0]).min(x1c),
+                    )
+                };
+                if c0 > c1 {
+                    continue;
+                }
+                let (s0, s1) = (self.cell_start[row + c0], self.cell_start[row + c1 + 1]);
+                if s1 == s0 {
+                    continue;
+                }
+                if n_runs == NEAR_RUNS {
+                    scan_pieces(s0 as usize, s1 as usize, out);
+                    continue;
+                }
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: prefetches of entries of the binned arrays (they read nothing).
+                unsafe {
+                    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                    let s0 = s0 as usize;
+                    for v in [&b.x, &b.y, &b.z, &b.r] {
+                        _mm_prefetch::<_MM_HINT_T0>(v.as_ptr().add(s0) as *const i8);
+                    }
+                    _mm_prefetch::<_MM_HINT_T0>(self.cell_slots.as_ptr().add(s0) as *const i8);
+                }
+                runs[n_runs] = (s0, s1);
+                n_runs += 1;
+            }
+        }
+        for &(s0, s1) in &runs[..n_runs] {
+            scan_pieces(s0 as usize, s1 as usize, out);
         }
     }
 
@@ -1121,6 +1192,9 @@ fn full_rows_chunk(
     }
     buf.totals = (len as u32, buf.higher.iter().sum());
 }
+
+/// Runs of cells a search for a mover's candidates fetches ahead (more are scanned whole).
+const NEAR_RUNS: usize = 64;
 
 /// Entries past the hits that the vector candidate tests may write (the AVX-512 test
 /// stores eight indices a group).

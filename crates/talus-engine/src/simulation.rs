@@ -2394,6 +2394,82 @@ mod tests {
         );
     }
 
+    /// A mover's search for its unlisted candidates, its runs of cells cut to the reach's
+    /// sphere, finds what a scan of the whole box of cells around it finds: in a flowing
+    /// polydisperse bed, periodic across y (images), with fast and slow list skins, for
+    /// every local, at the check's reach and at larger ones (whose searches have more rows
+    /// than are fetched ahead).
+    #[test]
+    fn a_search_cut_to_its_sphere_finds_what_the_box_finds() {
+        let law = ContactParams::paper_cgs();
+        let domain = Domain {
+            lo: [0.0, 0.0, 0.0],
+            hi: [1.2, 0.6, 1.0],
+            periodic: [false, true, false],
+            walls: vec![Wall {
+                axis: 2,
+                position: 0.0,
+                side: WallSide::Above,
+                params: law,
+            }],
+            outflow: vec![],
+        };
+        let mut cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 1e-5, 0.01);
+        cfg.gravity = [0.0, 0.0, -981.0];
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut unit = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // a loose lattice of grains of radius 0.04-0.06, half of them thrown fast
+        let mut parts = Vec::new();
+        for k in 0..11 * 5 * 8 {
+            let (ix, iy, iz) = (k % 11, (k / 11) % 5, k / 55);
+            let r = 0.04 + 0.02 * unit();
+            let fast = k % 2 == 0;
+            let v = [0.0; 3].map(|_: f64| if fast { 300.0 * (unit() - 0.5) } else { 0.0 });
+            parts.push(ParticleInit {
+                id: k as u64,
+                kind: 0,
+                radius: r,
+                mass: ParticleInit::lammps_mass(r, 2.5),
+                x: [
+                    0.06 + 0.108 * ix as f64 + 0.004 * unit(),
+                    0.06 + 0.118 * iy as f64 + 0.004 * unit(),
+                    0.06 + 0.118 * iz as f64,
+                ],
+                v,
+                omega: [0.0; 3],
+                frozen: false,
+            });
+        }
+        let mut sim = Simulation::new(cfg, &parts);
+        let mut compared = 0;
+        for _ in 0..3 {
+            sim.run(40);
+            let (p, nl) = (&sim.particles, &sim.neighbor);
+            for i in 0..p.n_local {
+                for scale in [1.0, 2.0, 4.0] {
+                    let reach = scale * crate::skin_check::candidate_reach(sim.skins[i], sim.s_max);
+                    let (mut cut, mut whole) = (Vec::new(), Vec::new());
+                    nl.unlisted_near(p, i, sim.l_max, reach, sim.skins[i], &mut cut);
+                    nl.unlisted_near_whole_box(p, i, sim.l_max, reach, sim.skins[i], &mut whole);
+                    cut.sort_unstable();
+                    whole.sort_unstable();
+                    assert_eq!(cut, whole, "local {i}, reach {reach}");
+                    compared += !whole.is_empty() as usize;
+                }
+            }
+        }
+        let fast = sim.skins.iter().filter(|&&s| s > sim.config.skin).count();
+        assert!(
+            compared > 1000 && fast > 0 && sim.particles.n_slots() > sim.particles.n_local,
+            "{compared} searches with candidates, {fast} fast skins"
+        );
+    }
+
     /// The sums over lower partners made in the pair loop: every chunk that writes a
     /// chunk's entries is among its writers (a lattice of several chunks, periodic in all
     /// three axes so that pairs tie the first chunks to the last), and in any order of the

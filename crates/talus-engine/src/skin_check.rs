@@ -138,7 +138,7 @@ const NOT_YET: (u32, u32) = (u32::MAX, 0);
 
 /// The sum of two displacements below their caps, which the candidates of a mover of
 /// list skin `s_i` cover (the other's skin at most `s_max`).
-fn candidate_reach(s_i: f64, s_max: f64) -> f64 {
+pub(crate) fn candidate_reach(s_i: f64, s_max: f64) -> f64 {
     FAR_SKINS * (s_i + s_max)
 }
 
