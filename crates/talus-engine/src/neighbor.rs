@@ -322,27 +322,14 @@ impl NeighborList {
         self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar, true)
     }
 
-    /// [`NeighborList::unlisted_near`] scanning the whole box of cells around the reach
-    /// (no run cut to its sphere), for tests.
-    #[cfg(test)]
-    pub(crate) fn unlisted_near_whole_box(
-        &self,
-        p: &Particles,
-        i: usize,
-        r_max: f64,
-        extra: f64,
-        s_i: f64,
-        out: &mut Vec<u32>,
-    ) {
-        self.unlisted_near_with(p, i, r_max, extra, s_i, out, Scan::Scalar, false)
-    }
-
     unlisted_near_for!(unlisted_near_avx512, "avx2,avx512f,avx512vl", Scan::Avx512);
     unlisted_near_for!(unlisted_near_avx2, "avx2", Scan::Avx2);
 
+    /// [`NeighborList::unlisted_near`] at vector level `scan`; with `trim` false the runs
+    /// of cells are not cut to the reach's sphere (the whole box, for tests).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn unlisted_near_with(
+    pub(crate) fn unlisted_near_with(
         &self,
         p: &Particles,
         i: usize,
@@ -1070,7 +1057,7 @@ unsafe fn full_rows_chunk_avx512(
 
 /// Which candidate test [`full_rows_chunk`] runs.
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Scan {
+pub(crate) enum Scan {
     Scalar,
     Avx2,
     Avx512,

@@ -610,13 +610,7 @@ mod tests {
     /// process (whose images are listed for their updates).
     #[test]
     fn images_are_the_pushed_ghosts() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::shared::unit_numbers(0x2545_f491_4f6c_dd1d);
         let n = 3 * crate::neighbor::BLOCK + 77;
         let mut base = Particles::new(0);
         for i in 0..n {

@@ -142,6 +142,18 @@ pub(crate) fn axes_fewest_first(dims: [usize; 3]) -> [usize; 3] {
     axes
 }
 
+/// Uniform numbers in `[0, 1)` from a xorshift generator started at `seed` (nonzero), for
+/// tests that need reproducible random input.
+#[cfg(test)]
+pub(crate) fn unit_numbers(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

@@ -2354,13 +2354,7 @@ mod tests {
         };
         let mut cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 1e-5, 0.01);
         cfg.gravity = [0.0, 0.0, -981.0];
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut unit = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut unit = crate::shared::unit_numbers(0x2545_f491_4f6c_dd1du64);
         let mut parts = Vec::new();
         for id in 0..300u64 {
             let r = 0.04 + 0.02 * unit();
@@ -2416,13 +2410,7 @@ mod tests {
         };
         let mut cfg = SimConfig::new(domain, ContactTable::uniform(1, law), 1e-5, 0.01);
         cfg.gravity = [0.0, 0.0, -981.0];
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut unit = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut unit = crate::shared::unit_numbers(0x9e37_79b9_7f4a_7c15u64);
         // a loose lattice of grains of radius 0.04-0.06, half of them thrown fast
         let mut parts = Vec::new();
         for k in 0..11 * 5 * 8 {
@@ -2455,7 +2443,9 @@ mod tests {
                     let reach = scale * crate::skin_check::candidate_reach(sim.skins[i], sim.s_max);
                     let (mut cut, mut whole) = (Vec::new(), Vec::new());
                     nl.unlisted_near(p, i, sim.l_max, reach, sim.skins[i], &mut cut);
-                    nl.unlisted_near_whole_box(p, i, sim.l_max, reach, sim.skins[i], &mut whole);
+                    let scalar = crate::neighbor::Scan::Scalar;
+                    let s_i = sim.skins[i];
+                    nl.unlisted_near_with(p, i, sim.l_max, reach, s_i, &mut whole, scalar, false);
                     cut.sort_unstable();
                     whole.sort_unstable();
                     assert_eq!(cut, whole, "local {i}, reach {reach}");
