@@ -163,6 +163,9 @@ pub type HeapCounters = (fn() -> u64, fn() -> i64);
 
 /// Runs `steps` steps of a simulation and measures them.
 pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) -> BenchResult {
+    // (the workers poll from here on, through the set-up's loops too; the guard's own
+    // few allocations are made before the heap is read)
+    let _awake = talus_engine::KeepAwake::new();
     let bytes_before = heap.map(|h| (h.1)());
     let t0 = Instant::now();
     sim.setup();
@@ -176,8 +179,6 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let checks0 = (ck.checks, ck.kept, ck.seconds);
     let fails0 = (ck.failed_far, ck.tested, ck.searched);
     let parts0 = sim.neighbor.build_seconds;
-    // (the workers poll from here on: its set-up allocates, before the counted half)
-    let _awake = talus_engine::KeepAwake::new();
     let t1 = Instant::now();
     sim.run(steps / 2);
     let allocs_mid = heap.map(|h| (h.0)());
