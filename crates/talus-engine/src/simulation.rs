@@ -1665,7 +1665,8 @@ fn kicks_and_drift_chunk(
 
 /// [`kicks_and_drift_chunk`] (`FINAL`) or [`initial_integrate_chunk`] alone with each
 /// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
-/// finiteness sum and `|d|^2` in scalar order, as the scalar code). Without `FINAL`, `id`
+/// finiteness test on the lanes, [`state_finite_avx2`], and `|d|^2` in scalar order, as
+/// the scalar code). Without `FINAL`, `id`
 /// is not read and no particle is reported; with `FINAL` and `body`, the forces get
 /// gravity off `body`'s near list first ([`Body`]).
 ///
@@ -1727,12 +1728,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
             // the final integration and its test
             v1 = _mm256_add_pd(v1, fk);
             w1 = _mm256_add_pd(w1, tk);
-            let (mut a, mut b, mut c) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
-            _mm256_storeu_pd(a.as_mut_ptr(), x0);
-            _mm256_storeu_pd(b.as_mut_ptr(), v1);
-            _mm256_storeu_pd(c.as_mut_ptr(), w1);
-            let s = a[0] + a[1] + a[2] + b[0] + b[1] + b[2] + c[0] + c[1] + c[2];
-            if !s.is_finite() {
+            if !state_finite_avx2(x0, v1, w1) {
                 bad = min_id(bad, Some(id[k]));
             }
         }
@@ -1773,17 +1769,43 @@ fn final_integrate_chunk(c: &mut Integrand) -> Option<u64> {
         for a in 0..3 {
             w[k][a] += dtirotate * t[k][a];
         }
-        let s =
-            x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
-        if !s.is_finite() {
+        if !state_finite(&x[k], &v[k], &w[k]) {
             bad = min_id(bad, Some(id[k]));
         }
     }
     bad
 }
 
+/// Whether every component of a position, velocity and angular velocity is finite.
+#[inline(always)]
+fn state_finite(x: &Vec3, v: &Vec3, w: &Vec3) -> bool {
+    x.iter().chain(v).chain(w).all(|c| c.is_finite())
+}
+
+/// [`state_finite`] for the three vectors' lanes 0..3 (`x - x` is +0 for a finite `x`
+/// and NaN for an infinity or a NaN, and a sum of them NaN where any is).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn state_finite_avx2(
+    x: std::arch::x86_64::__m256d,
+    v: std::arch::x86_64::__m256d,
+    w: std::arch::x86_64::__m256d,
+) -> bool {
+    use std::arch::x86_64::*;
+    let t = _mm256_add_pd(
+        _mm256_add_pd(_mm256_sub_pd(x, x), _mm256_sub_pd(v, v)),
+        _mm256_sub_pd(w, w),
+    );
+    _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_UNORD_Q>(t, t)) & 0b111 == 0
+}
+
 /// [`final_integrate_chunk`] with each `Vec3` update in the lanes of one AVX2 vector
-/// (lane-wise the same operations; the finiteness sum stays scalar, in its order).
+/// (lane-wise the same operations; the finiteness test on the lanes,
+/// [`state_finite_avx2`]).
 ///
 /// # Safety
 /// The CPU must have AVX2.
@@ -1812,23 +1834,17 @@ unsafe fn final_integrate_avx2(c: &mut Integrand) -> Option<u64> {
             _mm256_set1_pd(kick[k].linear),
             _mm256_set1_pd(kick[k].angular),
         );
-        store3(
-            v[k].as_mut_ptr(),
-            _mm256_add_pd(
-                load3(v[k].as_ptr()),
-                _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
-            ),
+        let v1 = _mm256_add_pd(
+            load3(v[k].as_ptr()),
+            _mm256_mul_pd(dtfm, load3(f[k].as_ptr())),
         );
-        store3(
-            w[k].as_mut_ptr(),
-            _mm256_add_pd(
-                load3(w[k].as_ptr()),
-                _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
-            ),
+        let w1 = _mm256_add_pd(
+            load3(w[k].as_ptr()),
+            _mm256_mul_pd(dtirotate, load3(t[k].as_ptr())),
         );
-        let s =
-            x[k][0] + x[k][1] + x[k][2] + v[k][0] + v[k][1] + v[k][2] + w[k][0] + w[k][1] + w[k][2];
-        if !s.is_finite() {
+        store3(v[k].as_mut_ptr(), v1);
+        store3(w[k].as_mut_ptr(), w1);
+        if !state_finite_avx2(load3(x[k].as_ptr()), v1, w1) {
             bad = min_id(bad, Some(id[k]));
         }
     }
@@ -2325,6 +2341,37 @@ impl EngineState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The vector finiteness test of the integrations answers as the scalar one: for
+    /// finite states (huge values, whose sum would overflow, and negative zeros included)
+    /// and for a NaN or an infinity in any one component.
+    #[test]
+    fn the_vector_finiteness_test_is_the_scalar_one() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let vector = |x: Vec3, v: Vec3, w: Vec3| {
+                // SAFETY: the CPU has AVX2; the loads read three doubles each.
+                unsafe {
+                    use crate::simd::load3;
+                    state_finite_avx2(load3(x.as_ptr()), load3(v.as_ptr()), load3(w.as_ptr()))
+                }
+            };
+            let finite = [[1.0, -2.5, 0.0], [f64::MAX, f64::MAX, -f64::MAX], [-0.0; 3]];
+            for x in finite {
+                for v in finite {
+                    assert!(state_finite(&x, &v, &[3.0; 3]) && vector(x, v, [3.0; 3]));
+                }
+            }
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for c in 0..9 {
+                    let mut s = [[1.0f64; 3]; 3];
+                    s[c / 3][c % 3] = bad;
+                    assert!(!state_finite(&s[0], &s[1], &s[2]), "{bad} at {c}");
+                    assert!(!vector(s[0], s[1], s[2]), "{bad} at {c}");
+                }
+            }
+        }
+    }
     use crate::wall::{Wall, WallSide};
 
     /// Grains thrown at the walls of a box (floor, ceiling, left and right) as fast as the
