@@ -428,8 +428,7 @@ impl NeighborList {
                 let dy = gap(y, axes[1]);
                 let left = reach2 - (dz * dz + dy * dy);
                 let row = (z * dims[1] + y) * dims[0];
-                let (c0, c1) = if n_runs == NEAR_RUNS || !trim {
-                    // (more rows than room: the rest whole)
+                let (c0, c1) = if !trim {
                     (x0c, x1c)
                 } else if left < 0.0 {
                     continue;
@@ -448,6 +447,7 @@ impl NeighborList {
                     continue;
                 }
                 if n_runs == NEAR_RUNS {
+                    // (more runs than room: scanned as they come)
                     scan_pieces(s0 as usize, s1 as usize, out);
                     continue;
                 }
@@ -1180,8 +1180,12 @@ fn full_rows_chunk(
     buf.totals = (len as u32, buf.higher.iter().sum());
 }
 
-/// Runs of cells a search for a mover's candidates fetches ahead (more are scanned whole).
+/// Runs of cells a search for a mover's candidates fetches ahead (more are scanned as
+/// they come). The unit tests take 4, so that their searches go both ways.
+#[cfg(not(test))]
 const NEAR_RUNS: usize = 64;
+#[cfg(test)]
+const NEAR_RUNS: usize = 4;
 
 /// Entries past the hits that the vector candidate tests may write (the AVX-512 test
 /// stores eight indices a group).

@@ -1666,9 +1666,8 @@ fn kicks_and_drift_chunk(
 /// [`kicks_and_drift_chunk`] (`FINAL`) or [`initial_integrate_chunk`] alone with each
 /// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
 /// finiteness test on the lanes, [`state_finite_avx2`], and `|d|^2` in scalar order, as
-/// the scalar code). Without `FINAL`, `id`
-/// is not read and no particle is reported; with `FINAL` and `body`, the forces get
-/// gravity off `body`'s near list first ([`Body`]).
+/// the scalar code). Without `FINAL`, `id` is not read and no particle is reported; with
+/// `FINAL` and `body`, the forces get gravity off `body`'s near list first ([`Body`]).
 ///
 /// # Safety
 /// The CPU must have AVX2.
@@ -2341,6 +2340,7 @@ impl EngineState {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wall::{Wall, WallSide};
 
     /// The vector finiteness test of the integrations answers as the scalar one: for
     /// finite states (huge values, whose sum would overflow, and negative zeros included)
@@ -2372,7 +2372,6 @@ mod tests {
             }
         }
     }
-    use crate::wall::{Wall, WallSide};
 
     /// Grains thrown at the walls of a box (floor, ceiling, left and right) as fast as the
     /// skin allows: the walls applied to the near list of each build give the same state,
@@ -2438,8 +2437,8 @@ mod tests {
     /// A mover's search for its unlisted candidates, its runs of cells cut to the reach's
     /// sphere, finds what a scan of the whole box of cells around it finds: in a flowing
     /// polydisperse bed, periodic across y (images), with fast and slow list skins, for
-    /// every local, at the check's reach and at larger ones (whose searches have more rows
-    /// than are fetched ahead).
+    /// every local, at the check's reach and at larger ones (scanning more rows; the unit
+    /// tests fetch 4 runs ahead, so that every search also scans runs as they come).
     #[test]
     fn a_search_cut_to_its_sphere_finds_what_the_box_finds() {
         let law = ContactParams::paper_cgs();
