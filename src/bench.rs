@@ -8,7 +8,6 @@ use talus_engine::{
     ContactParams, ContactTable, Domain, ParticleInit, SimConfig, Simulation, Timers, Wall,
     WallSide,
 };
-use talus_formats::io::text_from_bytes;
 use talus_formats::lammps::LammpsData;
 
 /// The flowing-heap snapshot of the LAMMPS benchmark (35,506 spheres), embedded.
@@ -20,8 +19,9 @@ pub const LAMMPS_KE_2000: f64 = 8805.7998;
 /// The snapshot as a data file.
 pub fn heap_snapshot() -> LammpsData {
     let name = Path::new("heap_snapshot.data.gz");
-    let text = text_from_bytes(name, HEAP_SNAPSHOT).expect("embedded snapshot decodes");
-    LammpsData::parse(name, &text).expect("embedded snapshot parses")
+    // (decompressed on a second thread meanwhile, when the pool has one)
+    LammpsData::from_bytes(name, HEAP_SNAPSHOT, rayon::current_num_threads() > 1)
+        .expect("embedded snapshot parses")
 }
 
 /// The neighbour skin of LAMMPS' `in.bench` (cm).

@@ -108,42 +108,140 @@ impl LammpsData {
     /// Reads a data file (plain or gzip). Only what `atom_style sphere` needs is kept;
     /// sections other than Atoms and Velocities are skipped.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = read_text(path)?;
-        Self::parse(path, &text)
+        Self::read_with(path, false)
+    }
+
+    /// [`LammpsData::read`]; with `overlap`, a gzip file is decompressed on a second
+    /// thread while its first lines are parsed (see [`LammpsData::from_bytes`]).
+    pub fn read_with(path: &Path, overlap: bool) -> Result<Self> {
+        let raw = crate::io::read_bytes(path)?;
+        Self::from_bytes(path, &raw, overlap)
     }
 
     /// Parses data-file text (`path` is used in messages only).
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
-        let mut d = LammpsData::default();
-        let mut lines = text.lines().enumerate().peekable();
-        d.title = lines
-            .next()
-            .map(|(_, l)| l.trim().to_string())
-            .unwrap_or_default();
-        let mut n_atoms: Option<usize> = None;
-        let mut section: Option<String> = None;
-        let mut by_id: std::collections::HashMap<u64, usize, IdHash> = Default::default();
-        let mut velocities_seen = 0usize;
-        let mut boxes = [false; 3];
-        for (k, raw) in lines {
-            let ln = k + 1;
+        let mut parser = DataParser::new(path, text.len());
+        parser.lines(text)?;
+        parser.finish()
+    }
+
+    /// Reads data-file bytes, plain or gzip (`path` is used in messages only); with
+    /// `overlap`, a gzip file is decompressed on a second thread while its first pieces
+    /// are parsed (the same result, and the same first error, as [`LammpsData::parse`]
+    /// of the whole text).
+    pub fn from_bytes(path: &Path, raw: &[u8], overlap: bool) -> Result<Self> {
+        let mut parser = DataParser::new(path, crate::io::text_len_hint(raw));
+        crate::io::text_pieces(path, raw, overlap, &mut |piece| parser.lines(piece))?;
+        parser.finish()
+    }
+
+    /// The file's text (`%.17g`-equivalent, so values round-trip exactly).
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "{}\n", self.title);
+        let _ = writeln!(s, "{} atoms", self.atoms.len());
+        let _ = writeln!(s, "{} atom types\n", self.n_types);
+        for (a, n) in ["x", "y", "z"].iter().enumerate() {
+            let _ = writeln!(s, "{:?} {:?} {n}lo {n}hi", self.lo[a], self.hi[a]);
+        }
+        let _ = writeln!(s, "\nAtoms # sphere\n");
+        for a in &self.atoms {
+            let _ = writeln!(
+                s,
+                "{} {} {:?} {:?} {:?} {:?} {:?} {} {} {}",
+                a.id,
+                a.kind,
+                a.diameter,
+                a.density,
+                a.x[0],
+                a.x[1],
+                a.x[2],
+                a.image[0],
+                a.image[1],
+                a.image[2]
+            );
+        }
+        let _ = writeln!(s, "\nVelocities\n");
+        for a in &self.atoms {
+            let _ = writeln!(
+                s,
+                "{} {:?} {:?} {:?} {:?} {:?} {:?}",
+                a.id, a.v[0], a.v[1], a.v[2], a.omega[0], a.omega[1], a.omega[2]
+            );
+        }
+        s
+    }
+}
+
+/// [`LammpsData::parse`] line by line: the text may come in pieces of whole lines.
+struct DataParser<'p> {
+    path: &'p Path,
+    d: LammpsData,
+    /// Lines read so far (the next line's number is this plus one).
+    read: usize,
+    /// Room to reserve for the atoms (text length / 16, a bound for any file).
+    room: usize,
+    n_atoms: Option<usize>,
+    section: Option<String>,
+    by_id: std::collections::HashMap<u64, usize, IdHash>,
+    velocities_seen: usize,
+    boxes: [bool; 3],
+}
+
+impl<'p> DataParser<'p> {
+    /// A parser for a text of about `len` bytes.
+    fn new(path: &'p Path, len: usize) -> Self {
+        DataParser {
+            path,
+            d: LammpsData::default(),
+            read: 0,
+            room: len / 16,
+            n_atoms: None,
+            section: None,
+            by_id: Default::default(),
+            velocities_seen: 0,
+            boxes: [false; 3],
+        }
+    }
+
+    /// Parses the lines of `text` (whole lines, as `str::lines` splits them).
+    fn lines(&mut self, text: &str) -> Result<()> {
+        let path = self.path;
+        let DataParser {
+            d,
+            read,
+            room,
+            n_atoms,
+            section,
+            by_id,
+            velocities_seen,
+            boxes,
+            ..
+        } = self;
+        for raw in text.lines() {
+            *read += 1;
+            let ln = *read;
+            if ln == 1 {
+                d.title = raw.trim().to_string();
+                continue;
+            }
             let line = match raw.find('#') {
                 Some(h) => &raw[..h],
                 None => raw,
-            }
-            .trim();
-            if line.is_empty() {
-                continue;
-            }
+            };
             // the line's words (the first WORDS kept, all counted), without an allocation
             let mut kept = [""; WORDS];
             let mut count = 0usize;
-            for w in line.split_whitespace() {
+            for w in line.split_ascii_whitespace() {
                 if count < WORDS {
                     kept[count] = w;
                 }
                 count += 1;
             }
+            if count == 0 {
+                continue;
+            }
+            let line = line.trim_ascii();
             let words = Words {
                 kept: &kept[..count.min(WORDS)],
                 count,
@@ -169,14 +267,19 @@ impl LammpsData {
                         }
                     }
                 }
-                section = Some(name.to_string());
+                *section = Some(name.to_string());
                 continue;
             }
             match section.as_deref() {
                 None => {
                     // header keywords
                     if line.ends_with("atoms") && words.len() == 2 {
-                        n_atoms = Some(num(path, ln, "number of atoms", Some(words[0]))?);
+                        let n: usize = num(path, ln, "number of atoms", Some(words[0]))?;
+                        // (room for what the header announces, within reason for a bad one)
+                        let room = n.min(*room);
+                        by_id.reserve(room);
+                        d.atoms.reserve(room);
+                        *n_atoms = Some(n);
                     } else if line.ends_with("atom types") {
                         d.n_types = num(path, ln, "number of atom types", Some(words[0]))?;
                     } else if words.len() == 4 && (words[2], words[3]) == ("xlo", "xhi") {
@@ -269,23 +372,43 @@ impl LammpsData {
                         ));
                     }
                     let id: u64 = num(path, ln, "atom id", Some(words[0]))?;
-                    let &k = by_id.get(&id).ok_or_else(|| {
-                        FormatError::parse(
-                            path,
-                            ln,
-                            format!("Velocities: atom id {id} is not in the Atoms section"),
-                        )
-                    })?;
+                    // (data files list their velocities in the order of their atoms: the
+                    // next atom is looked at before the map, whose lookups miss the caches)
+                    let next = d.atoms.get(*velocities_seen).filter(|a| a.id == id);
+                    let k = if next.is_some() {
+                        *velocities_seen
+                    } else {
+                        *by_id.get(&id).ok_or_else(|| {
+                            FormatError::parse(
+                                path,
+                                ln,
+                                format!("Velocities: atom id {id} is not in the Atoms section"),
+                            )
+                        })?
+                    };
                     for c in 0..3 {
                         d.atoms[k].v[c] = num(path, ln, "velocity", Some(words[1 + c]))?;
                         d.atoms[k].omega[c] =
                             num(path, ln, "angular velocity", Some(words[4 + c]))?;
                     }
-                    velocities_seen += 1;
+                    *velocities_seen += 1;
                 }
                 Some(_) => {}
             }
         }
+        Ok(())
+    }
+
+    /// The data read, once every line is in.
+    fn finish(self) -> Result<LammpsData> {
+        let DataParser {
+            path,
+            d,
+            n_atoms,
+            velocities_seen,
+            boxes,
+            ..
+        } = self;
         if let Some(n) = n_atoms {
             if n != d.atoms.len() {
                 return Err(FormatError::parse(
@@ -318,43 +441,6 @@ impl LammpsData {
             }
         }
         Ok(d)
-    }
-
-    /// The file's text (`%.17g`-equivalent, so values round-trip exactly).
-    pub fn to_text(&self) -> String {
-        let mut s = String::new();
-        let _ = writeln!(s, "{}\n", self.title);
-        let _ = writeln!(s, "{} atoms", self.atoms.len());
-        let _ = writeln!(s, "{} atom types\n", self.n_types);
-        for (a, n) in ["x", "y", "z"].iter().enumerate() {
-            let _ = writeln!(s, "{:?} {:?} {n}lo {n}hi", self.lo[a], self.hi[a]);
-        }
-        let _ = writeln!(s, "\nAtoms # sphere\n");
-        for a in &self.atoms {
-            let _ = writeln!(
-                s,
-                "{} {} {:?} {:?} {:?} {:?} {:?} {} {} {}",
-                a.id,
-                a.kind,
-                a.diameter,
-                a.density,
-                a.x[0],
-                a.x[1],
-                a.x[2],
-                a.image[0],
-                a.image[1],
-                a.image[2]
-            );
-        }
-        let _ = writeln!(s, "\nVelocities\n");
-        for a in &self.atoms {
-            let _ = writeln!(
-                s,
-                "{} {:?} {:?} {:?} {:?} {:?} {:?}",
-                a.id, a.v[0], a.v[1], a.v[2], a.omega[0], a.omega[1], a.omega[2]
-            );
-        }
-        s
     }
 }
 
@@ -573,6 +659,92 @@ mod tests {
             .map(|k| std::hash::BuildHasher::hash_one(&IdHash, k << 20) & 4095)
             .collect();
         assert!(buckets.len() > 2000, "{} buckets of 4096", buckets.len());
+    }
+
+    /// A data file of `n` atoms with velocities (about 110 bytes an atom).
+    fn big_data(n: u64) -> String {
+        let mut text = format!(
+            "t\n\n{n} atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # sphere\n\n"
+        );
+        for k in 0..n {
+            let f = k as f64 / n as f64;
+            text += &format!("{} 1 0.1 2.5 {f:?} {:?} 0.5 0 0 0\n", 3 * k + 1, 1.0 - f);
+        }
+        text += "\nVelocities\n\n";
+        for k in 0..n {
+            text += &format!("{} {k} -1.5 0 0 0 {:?}\n", 3 * k + 1, 0.1 * k as f64);
+        }
+        text
+    }
+
+    fn gzip(text: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        e.write_all(text).unwrap();
+        e.finish().unwrap()
+    }
+
+    #[test]
+    fn a_file_read_in_pieces_is_the_file_read_whole() {
+        let name = Path::new("t.data.gz");
+        // (several pieces of decompressed text)
+        let text = big_data(12_000);
+        assert!(text.len() > 4 * crate::io::PIECE, "{}", text.len());
+        let whole = LammpsData::parse(name, &text).unwrap();
+        assert_eq!(whole.atoms.len(), 12_000);
+        assert_eq!(whole.atoms[11_999].omega[2], 0.1 * 11_999.0);
+        for overlap in [false, true] {
+            assert!(
+                LammpsData::from_bytes(name, &gzip(text.as_bytes()), overlap).unwrap() == whole
+            );
+            assert!(LammpsData::from_bytes(name, text.as_bytes(), overlap).unwrap() == whole);
+        }
+        // the same first error, with its line, at whatever piece it is met
+        let err =
+            |text: &[u8], overlap: bool| match LammpsData::from_bytes(name, &gzip(text), overlap) {
+                Ok(_) => "no error".to_string(),
+                Err(e) => e.to_string(),
+            };
+        let late = text.replace("\n34999 1 0.1 2.5 ", "\n34999 1 0.1 2.5x ");
+        let e = LammpsData::parse(name, &late).err().map(|e| e.to_string());
+        let e = e.unwrap_or_default();
+        assert_eq!(
+            e,
+            "t.data.gz:11677: density: cannot read '2.5x' as a number"
+        );
+        assert_eq!(err(late.as_bytes(), true), e);
+        // a bad line early, and later bytes that are not UTF-8: the text's error first
+        let early = late.replacen("2.5", "2.5y", 1);
+        let mut bytes = early.clone().into_bytes();
+        let at = bytes.len() - 10;
+        bytes[at] = 0xff;
+        let e = err(&bytes, false);
+        assert!(
+            e.contains("not UTF-8 text: invalid utf-8 sequence of 1 bytes from index"),
+            "{e}"
+        );
+        assert_eq!(err(&bytes, true), e);
+        // and a damaged gzip stream before both
+        let mut cut = gzip(&bytes);
+        cut.truncate(cut.len() - 100);
+        let cut_err = |overlap| {
+            LammpsData::from_bytes(name, &cut, overlap)
+                .err()
+                .map(|e| e.to_string())
+        };
+        let e = cut_err(false).unwrap_or_default();
+        assert_eq!(cut_err(true).unwrap_or_default(), e);
+        assert!(!e.contains("UTF-8") && !e.contains("density"), "{e}");
+        // velocities in the atoms' order but for two swapped lines: each finds its atom
+        let mut lines: Vec<&str> = text.lines().collect();
+        let first = lines
+            .iter()
+            .position(|l| l.starts_with("4 1 -1.5 "))
+            .unwrap();
+        lines.swap(first, first + 5);
+        let swapped = lines.join("\n");
+        assert_ne!(swapped, text);
+        assert!(LammpsData::parse(name, &swapped).unwrap() == whole);
     }
 
     #[test]
