@@ -287,6 +287,7 @@ fn fast_slot(p: &Particles, saved: Option<&[u64]>, dt: f64, skin: f64, s: usize)
 /// every step), and `1 / s_i^2` of the particle's list skin (displacements are measured
 /// in it).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 struct Kick {
     linear: f64,
     angular: f64,
@@ -1666,7 +1667,8 @@ fn kicks_and_drift_chunk(
 /// [`kicks_and_drift_chunk`] (`FINAL`) or [`initial_integrate_chunk`] alone with each
 /// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
 /// finiteness test on the lanes, [`state_finite_avx2`], and `|d|^2` in scalar order, as
-/// the scalar code). Without `FINAL`, `id` is not read and no particle is reported; with
+/// the scalar code), and four particles at once in three vectors per array where four in
+/// a row are mobile and off the near list ([`kicks_and_drift_block4`], the same bits). Without `FINAL`, `id` is not read and no particle is reported; with
 /// `FINAL` and `body`, the forces get gravity off `body`'s near list first ([`Body`]).
 ///
 /// # Safety
@@ -1701,8 +1703,59 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     let mut bad: Option<u64> = None;
     let mut moved: f64 = 0.0;
     let mut count = 0;
-    for k in 0..n {
+    let mut moved_v = _mm256_setzero_pd();
+    let mut k = 0;
+    while k < n {
+        // four particles at once where none is frozen nor (with a body) on the near list
+        if k + 4 <= n && (frozen.as_ptr().add(k) as *const u32).read_unaligned() == 0 {
+            let near_free = match (FINAL, body) {
+                (true, Some(b)) => {
+                    while next_near < b.near.len() && (b.near[next_near] as usize) < b.first + k {
+                        next_near += 1;
+                    }
+                    next_near == b.near.len() || b.near[next_near] as usize >= b.first + k + 4
+                }
+                _ => true,
+            };
+            if near_free {
+                let block = Block4 {
+                    kick: kick.as_ptr().add(k) as *const f64,
+                    f: f.as_ptr().add(k) as *const f64,
+                    t: t.as_ptr().add(k) as *const f64,
+                    xb: xb.as_ptr().add(k) as *const f64,
+                    x: x.as_mut_ptr().add(k) as *mut f64,
+                    v: v.as_mut_ptr().add(k) as *mut f64,
+                    w: w.as_mut_ptr().add(k) as *mut f64,
+                };
+                let gravity = match (FINAL, body) {
+                    (true, Some(b)) => Some((b.mass.as_ptr().add(k), b.g)),
+                    _ => None,
+                };
+                let (d2, bad4) = kicks_and_drift_block4::<FINAL>(dt, &block, gravity);
+                if bad4 != 0 {
+                    for l in 0..4 {
+                        if bad4 >> l & 1 != 0 {
+                            bad = min_id(bad, Some(id[k + l]));
+                        }
+                    }
+                }
+                // (`max_pd` keeps its second operand where the first is NaN, as `f64::max`
+                // keeps the number)
+                moved_v = _mm256_max_pd(d2, moved_v);
+                let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(
+                    d2,
+                    _mm256_set1_pd(MOVER_NORM),
+                ));
+                for l in 0..4 {
+                    *movers.get_unchecked_mut(count) = (k + l) as u32;
+                    count += (bits >> l & 1) as usize;
+                }
+                k += 4;
+                continue;
+            }
+        }
         if frozen[k] {
+            k += 1;
             continue;
         }
         let (dtfm, dtirotate) = (
@@ -1741,8 +1794,159 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
         let d2 = moved_norm_avx2(x2, &xb[k], kick[k].inv_skin_sq);
         moved = moved.max(d2);
         count = note_mover(movers, count, k, d2);
+        k += 1;
+    }
+    let mut lanes = [0.0f64; 4];
+    _mm256_storeu_pd(lanes.as_mut_ptr(), moved_v);
+    for l in lanes {
+        moved = moved.max(l);
     }
     (bad, (moved, count as u32))
+}
+
+/// Four consecutive particles' kick factors and states for [`kicks_and_drift_block4`]:
+/// pointers to their twelve doubles in each array (`kick`: the four [`Kick`]s).
+#[cfg(target_arch = "x86_64")]
+struct Block4 {
+    kick: *const f64,
+    f: *const f64,
+    t: *const f64,
+    xb: *const f64,
+    x: *mut f64,
+    v: *mut f64,
+    w: *mut f64,
+}
+
+/// [`kicks_and_drift_avx2`]'s updates of four consecutive mobile particles off the near
+/// list, their twelve doubles of each array in three vectors (lane `j` of vector `r` is
+/// component `(4r + j) % 3` of particle `(4r + j) / 3`) and each particle's factors spread
+/// over its own lanes: lane by lane the operations of the one-particle path, so the same
+/// bits. `gravity`: the four masses and `g`, added to the forces first. Returns the four
+/// `|x - x_b|^2 / s^2` (the squares summed in scalar order) and, with `FINAL`, the
+/// particles (bits 0..4) whose state is not finite.
+///
+/// # Safety
+/// The CPU must have AVX2; the pointers must reach twelve doubles each.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn kicks_and_drift_block4<const FINAL: bool>(
+    dt: f64,
+    b: &Block4,
+    gravity: Option<(*const f64, Vec3)>,
+) -> (std::arch::x86_64::__m256d, u32) {
+    use std::arch::x86_64::*;
+    let ld = |p: *const f64| {
+        [
+            _mm256_loadu_pd(p),
+            _mm256_loadu_pd(p.add(4)),
+            _mm256_loadu_pd(p.add(8)),
+        ]
+    };
+    let st = |p: *mut f64, v: [__m256d; 3]| {
+        for (r, v) in v.into_iter().enumerate() {
+            _mm256_storeu_pd(p.add(4 * r), v);
+        }
+    };
+    // one factor per particle, [q0 q1 q2 q3], spread over the particles' lanes
+    let spread = |q: __m256d| {
+        [
+            _mm256_permute4x64_pd::<0b01_00_00_00>(q),
+            _mm256_permute4x64_pd::<0b10_10_01_01>(q),
+            _mm256_permute4x64_pd::<0b11_11_11_10>(q),
+        ]
+    };
+    // the Kicks [l a s] of the four, in three vectors: each field's four values
+    let kk = ld(b.kick);
+    let linear = _mm256_blend_pd::<0b1000>(
+        _mm256_blend_pd::<0b0100>(_mm256_permute4x64_pd::<0b00_00_11_00>(kk[0]), kk[1]),
+        _mm256_permute4x64_pd::<0b01_00_00_00>(kk[2]),
+    );
+    let angular = _mm256_blend_pd::<0b1100>(
+        _mm256_blend_pd::<0b0010>(
+            _mm256_permute4x64_pd::<0b00_00_00_01>(kk[0]),
+            _mm256_permute4x64_pd::<0b00_00_00_00>(kk[1]),
+        ),
+        _mm256_blend_pd::<0b1000>(
+            _mm256_permute4x64_pd::<0b00_11_00_00>(kk[1]),
+            _mm256_permute4x64_pd::<0b10_00_00_00>(kk[2]),
+        ),
+    );
+    let inv_skin_sq = _mm256_blend_pd::<0b1100>(
+        _mm256_blend_pd::<0b0010>(
+            _mm256_permute4x64_pd::<0b00_00_00_10>(kk[0]),
+            _mm256_permute4x64_pd::<0b00_00_01_00>(kk[1]),
+        ),
+        _mm256_permute4x64_pd::<0b11_00_00_00>(kk[2]),
+    );
+    let (dtfm, dtirotate) = (spread(linear), spread(angular));
+    let mut f = ld(b.f);
+    if let Some((mass, g)) = gravity {
+        let m = spread(_mm256_loadu_pd(mass));
+        let gl = [
+            _mm256_setr_pd(g[0], g[1], g[2], g[0]),
+            _mm256_setr_pd(g[1], g[2], g[0], g[1]),
+            _mm256_setr_pd(g[2], g[0], g[1], g[2]),
+        ];
+        for r in 0..3 {
+            f[r] = _mm256_add_pd(f[r], _mm256_mul_pd(m[r], gl[r]));
+        }
+    }
+    let t = ld(b.t);
+    let (x0, mut v1, mut w1) = (ld(b.x), ld(b.v), ld(b.w));
+    let fk: [__m256d; 3] = std::array::from_fn(|r| _mm256_mul_pd(dtfm[r], f[r]));
+    let tk: [__m256d; 3] = std::array::from_fn(|r| _mm256_mul_pd(dtirotate[r], t[r]));
+    let mut bad = 0;
+    if FINAL {
+        for r in 0..3 {
+            v1[r] = _mm256_add_pd(v1[r], fk[r]);
+            w1[r] = _mm256_add_pd(w1[r], tk[r]);
+        }
+        // (`x - x` is +0 where finite, NaN where not: as `state_finite_avx2`)
+        let m: [u32; 3] = std::array::from_fn(|r| {
+            let z = _mm256_add_pd(
+                _mm256_add_pd(_mm256_sub_pd(x0[r], x0[r]), _mm256_sub_pd(v1[r], v1[r])),
+                _mm256_sub_pd(w1[r], w1[r]),
+            );
+            _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_UNORD_Q>(z, z)) as u32
+        });
+        if m[0] | m[1] | m[2] != 0 {
+            let lanes = m[0] | m[1] << 4 | m[2] << 8;
+            for p in 0..4 {
+                bad |= ((lanes >> (3 * p) & 0b111 != 0) as u32) << p;
+            }
+        }
+    }
+    let dtv = _mm256_set1_pd(dt);
+    let v2: [__m256d; 3] = std::array::from_fn(|r| _mm256_add_pd(v1[r], fk[r]));
+    let x2: [__m256d; 3] = std::array::from_fn(|r| _mm256_add_pd(x0[r], _mm256_mul_pd(dtv, v2[r])));
+    let w2: [__m256d; 3] = std::array::from_fn(|r| _mm256_add_pd(w1[r], tk[r]));
+    st(b.v, v2);
+    st(b.x, x2);
+    st(b.w, w2);
+    // the squared displacements, each particle's three in one vector each
+    let xb = ld(b.xb);
+    let dd: [__m256d; 3] = std::array::from_fn(|r| {
+        let d = _mm256_sub_pd(x2[r], xb[r]);
+        _mm256_mul_pd(d, d)
+    });
+    let sx = _mm256_blend_pd::<0b1000>(
+        _mm256_blend_pd::<0b0100>(_mm256_permute4x64_pd::<0b00_00_11_00>(dd[0]), dd[1]),
+        _mm256_permute4x64_pd::<0b01_00_00_00>(dd[2]),
+    );
+    let sy = _mm256_blend_pd::<0b1000>(
+        _mm256_blend_pd::<0b0110>(
+            _mm256_permute4x64_pd::<0b00_00_00_01>(dd[0]),
+            _mm256_permute4x64_pd::<0b00_11_00_00>(dd[1]),
+        ),
+        _mm256_permute4x64_pd::<0b10_00_00_00>(dd[2]),
+    );
+    let sz = _mm256_blend_pd::<0b1100>(
+        _mm256_blend_pd::<0b0010>(_mm256_permute4x64_pd::<0b00_00_00_10>(dd[0]), dd[1]),
+        _mm256_permute4x64_pd::<0b11_00_00_00>(dd[2]),
+    );
+    let d2 = _mm256_mul_pd(_mm256_add_pd(_mm256_add_pd(sx, sy), sz), inv_skin_sq);
+    (d2, bad)
 }
 
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
@@ -2368,6 +2572,134 @@ mod tests {
                     s[c / 3][c % 3] = bad;
                     assert!(!state_finite(&s[0], &s[1], &s[2]), "{bad} at {c}");
                     assert!(!vector(s[0], s[1], s[2]), "{bad} at {c}");
+                }
+            }
+        }
+    }
+
+    /// The kicks' pass with four particles at once (runs of four mobile particles off the
+    /// near list) gives the bits of the one-particle formulas: second half-kick with
+    /// gravity off the near list, finiteness test, first half-kick and drift, squared
+    /// displacement over skin squared and the movers, on a chunk with frozen and near-list
+    /// particles, a NaN and an infinity, a NaN displacement and movers in every lane.
+    #[test]
+    fn the_kicks_of_four_at_once_are_those_of_one() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let n = 37;
+            let mut unit = crate::shared::unit_numbers(0x9e37_79b9_7f4a_7c15);
+            let mut u3 = |s: f64| [0.0; 3].map(|_: f64| s * (unit() - 0.5));
+            let kick: Vec<Kick> = (0..n)
+                .map(|k| Kick {
+                    linear: 1e-3 * (1.0 + k as f64),
+                    angular: 2e-2 / (1.0 + k as f64),
+                    inv_skin_sq: 1e4 * (1.0 + (k % 5) as f64),
+                })
+                .collect();
+            let frozen: Vec<bool> = (0..n).map(|k| k % 11 == 3 || k == 20).collect();
+            let (f, t): (Vec<Vec3>, Vec<Vec3>) = (0..n).map(|_| (u3(1e3), u3(1e2))).unzip();
+            let xb: Vec<Vec3> = (0..n).map(|_| u3(1.0)).collect();
+            // positions near their build's (movers where the kicks move them far enough)
+            let x: Vec<Vec3> = xb
+                .iter()
+                .enumerate()
+                .map(|(k, b)| b.map(|c| c + 0.002 * ((k % 4) as f64 - 1.5)))
+                .collect();
+            let (v, w): (Vec<Vec3>, Vec<Vec3>) = (0..n).map(|_| (u3(20.0), u3(50.0))).unzip();
+            let (f0, x0, v0) = (f.clone(), x.clone(), v.clone());
+            let id: Vec<u64> = (0..n as u64).map(|k| 1000 - 7 * k).collect();
+            let mass: Vec<f64> = (0..n).map(|k| 0.3 + 0.01 * k as f64).collect();
+            let near: Vec<u32> = [2u32, 17, 18, 33].iter().map(|k| k + 100).collect();
+            let (g, dt) = ([0.1, -0.2, -981.0], 1e-5);
+            // a non-finite component of some particle (of a run of four or not), or none
+            let spoiled = [
+                (9, 1, 1),
+                (13, 0, 2),
+                (26, 1, 0),
+                (30, 2, 2),
+                (12, 0, 0),
+                (0, 3, 0),
+            ];
+            for (k, array, comp) in spoiled {
+                let (mut f, mut x, mut v) = (f0.clone(), x0.clone(), v0.clone());
+                match array {
+                    0 => f[k][comp] = f64::INFINITY,
+                    1 => x[k][comp] = f64::NAN,
+                    2 => v[k][comp] = f64::NEG_INFINITY,
+                    _ => {}
+                }
+                for fin in [true, false] {
+                    for with_body in [true, false] {
+                        let body = Body {
+                            g,
+                            mass: &mass,
+                            near: &near,
+                            first: 100,
+                        };
+                        let body = (fin && with_body).then_some(&body);
+                        let (mut x1, mut v1, mut w1) = (x.clone(), v.clone(), w.clone());
+                        let mut movers = vec![0u32; n];
+                        let mut c = Integrand {
+                            kick: &kick,
+                            frozen: &frozen,
+                            f: &f,
+                            t: &t,
+                            xb: &xb,
+                            id: &id,
+                            x: &mut x1,
+                            v: &mut v1,
+                            w: &mut w1,
+                        };
+                        // SAFETY: the CPU has AVX2.
+                        let (bad, (moved, count)) = unsafe {
+                            if fin {
+                                kicks_and_drift_avx2::<true>(dt, &mut c, &mut movers, body)
+                            } else {
+                                kicks_and_drift_avx2::<false>(dt, &mut c, &mut movers, None)
+                            }
+                        };
+                        // the one-particle formulas
+                        let (mut x2, mut v2, mut w2) = (x.clone(), v.clone(), w.clone());
+                        let (mut bad2, mut moved2, mut list) = (None, 0.0f64, Vec::new());
+                        for k in 0..n {
+                            if frozen[k] {
+                                continue;
+                            }
+                            let mut fk = f[k];
+                            if body.is_some() && !near.contains(&(k as u32 + 100)) {
+                                fk = [0, 1, 2].map(|a| fk[a] + mass[k] * g[a]);
+                            }
+                            let (l, a) = (kick[k].linear, kick[k].angular);
+                            if fin {
+                                v2[k] = [0, 1, 2].map(|c| v2[k][c] + l * fk[c]);
+                                w2[k] = [0, 1, 2].map(|c| w2[k][c] + a * t[k][c]);
+                                if !state_finite(&x2[k], &v2[k], &w2[k]) {
+                                    bad2 = min_id(bad2, Some(id[k]));
+                                }
+                            }
+                            v2[k] = [0, 1, 2].map(|c| v2[k][c] + l * fk[c]);
+                            x2[k] = [0, 1, 2].map(|c| x2[k][c] + dt * v2[k][c]);
+                            w2[k] = [0, 1, 2].map(|c| w2[k][c] + a * t[k][c]);
+                            let d = [0, 1, 2].map(|c| x2[k][c] - xb[k][c]);
+                            let d2 =
+                                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * kick[k].inv_skin_sq;
+                            moved2 = moved2.max(d2);
+                            if d2 >= MOVER_NORM || d2.is_nan() {
+                                list.push(k as u32);
+                            }
+                        }
+                        let bits = |s: &[Vec3]| {
+                            s.iter().flatten().map(|c| c.to_bits()).collect::<Vec<_>>()
+                        };
+                        assert_eq!(bits(&x1), bits(&x2), "x ({fin}, {with_body})");
+                        assert_eq!(bits(&v1), bits(&v2), "v ({fin}, {with_body})");
+                        assert_eq!(bits(&w1), bits(&w2), "w ({fin}, {with_body})");
+                        assert_eq!(&movers[..count as usize], &list[..]);
+                        assert_eq!(moved.to_bits(), moved2.to_bits());
+                        assert_eq!(bad, bad2);
+                        assert!(list.len() > 8 && list.len() < 30, "{}", list.len());
+                        assert_eq!(bad.is_some(), fin && array < 3, "{k} {array} {comp}");
+                    }
                 }
             }
         }
