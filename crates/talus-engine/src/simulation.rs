@@ -1804,6 +1804,36 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     (bad, (moved, count as u32))
 }
 
+/// Four records of three doubles, in three vectors (lane `j` of vector `r` is field
+/// `(4r + j) % 3` of record `(4r + j) / 3`), as one vector per field: `[a0 a1 a2 a3]`,
+/// `[b0 b1 b2 b3]`, `[c0 c1 c2 c3]`.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn fields3(v: [std::arch::x86_64::__m256d; 3]) -> [std::arch::x86_64::__m256d; 3] {
+    use std::arch::x86_64::*;
+    // v = [a0 b0 c0 a1] [b1 c1 a2 b2] [c2 a3 b3 c3]
+    let a = _mm256_blend_pd::<0b1000>(
+        _mm256_blend_pd::<0b0100>(_mm256_permute4x64_pd::<0b00_00_11_00>(v[0]), v[1]),
+        _mm256_permute4x64_pd::<0b01_00_00_00>(v[2]),
+    );
+    let b = _mm256_blend_pd::<0b1000>(
+        _mm256_blend_pd::<0b0110>(
+            _mm256_permute4x64_pd::<0b00_00_00_01>(v[0]),
+            _mm256_permute4x64_pd::<0b00_11_00_00>(v[1]),
+        ),
+        _mm256_permute4x64_pd::<0b10_00_00_00>(v[2]),
+    );
+    let c = _mm256_blend_pd::<0b1100>(
+        _mm256_blend_pd::<0b0010>(_mm256_permute4x64_pd::<0b00_00_00_10>(v[0]), v[1]),
+        _mm256_permute4x64_pd::<0b11_00_00_00>(v[2]),
+    );
+    [a, b, c]
+}
+
 /// Four consecutive particles' kick factors and states for [`kicks_and_drift_block4`]:
 /// pointers to their twelve doubles in each array (`kick`: the four [`Kick`]s).
 #[cfg(target_arch = "x86_64")]
@@ -1857,28 +1887,7 @@ unsafe fn kicks_and_drift_block4<const FINAL: bool>(
         ]
     };
     // the Kicks [l a s] of the four, in three vectors: each field's four values
-    let kk = ld(b.kick);
-    let linear = _mm256_blend_pd::<0b1000>(
-        _mm256_blend_pd::<0b0100>(_mm256_permute4x64_pd::<0b00_00_11_00>(kk[0]), kk[1]),
-        _mm256_permute4x64_pd::<0b01_00_00_00>(kk[2]),
-    );
-    let angular = _mm256_blend_pd::<0b1100>(
-        _mm256_blend_pd::<0b0010>(
-            _mm256_permute4x64_pd::<0b00_00_00_01>(kk[0]),
-            _mm256_permute4x64_pd::<0b00_00_00_00>(kk[1]),
-        ),
-        _mm256_blend_pd::<0b1000>(
-            _mm256_permute4x64_pd::<0b00_11_00_00>(kk[1]),
-            _mm256_permute4x64_pd::<0b10_00_00_00>(kk[2]),
-        ),
-    );
-    let inv_skin_sq = _mm256_blend_pd::<0b1100>(
-        _mm256_blend_pd::<0b0010>(
-            _mm256_permute4x64_pd::<0b00_00_00_10>(kk[0]),
-            _mm256_permute4x64_pd::<0b00_00_01_00>(kk[1]),
-        ),
-        _mm256_permute4x64_pd::<0b11_00_00_00>(kk[2]),
-    );
+    let [linear, angular, inv_skin_sq] = fields3(ld(b.kick));
     let (dtfm, dtirotate) = (spread(linear), spread(angular));
     let mut f = ld(b.f);
     if let Some((mass, g)) = gravity {
@@ -1924,27 +1933,13 @@ unsafe fn kicks_and_drift_block4<const FINAL: bool>(
     st(b.v, v2);
     st(b.x, x2);
     st(b.w, w2);
-    // the squared displacements, each particle's three in one vector each
+    // the squared displacements' components, one vector each for the four particles
     let xb = ld(b.xb);
     let dd: [__m256d; 3] = std::array::from_fn(|r| {
         let d = _mm256_sub_pd(x2[r], xb[r]);
         _mm256_mul_pd(d, d)
     });
-    let sx = _mm256_blend_pd::<0b1000>(
-        _mm256_blend_pd::<0b0100>(_mm256_permute4x64_pd::<0b00_00_11_00>(dd[0]), dd[1]),
-        _mm256_permute4x64_pd::<0b01_00_00_00>(dd[2]),
-    );
-    let sy = _mm256_blend_pd::<0b1000>(
-        _mm256_blend_pd::<0b0110>(
-            _mm256_permute4x64_pd::<0b00_00_00_01>(dd[0]),
-            _mm256_permute4x64_pd::<0b00_11_00_00>(dd[1]),
-        ),
-        _mm256_permute4x64_pd::<0b10_00_00_00>(dd[2]),
-    );
-    let sz = _mm256_blend_pd::<0b1100>(
-        _mm256_blend_pd::<0b0010>(_mm256_permute4x64_pd::<0b00_00_00_10>(dd[0]), dd[1]),
-        _mm256_permute4x64_pd::<0b11_00_00_00>(dd[2]),
-    );
+    let [sx, sy, sz] = fields3(dd);
     let d2 = _mm256_mul_pd(_mm256_add_pd(_mm256_add_pd(sx, sy), sz), inv_skin_sq);
     (d2, bad)
 }
