@@ -1668,8 +1668,9 @@ fn kicks_and_drift_chunk(
 /// `Vec3` update in the lanes of one AVX2 vector (lane-wise the same operations; the
 /// finiteness test on the lanes, [`state_finite_avx2`], and `|d|^2` in scalar order, as
 /// the scalar code), and four particles at once in three vectors per array where four in
-/// a row are mobile and off the near list ([`kicks_and_drift_block4`], the same bits). Without `FINAL`, `id` is not read and no particle is reported; with
-/// `FINAL` and `body`, the forces get gravity off `body`'s near list first ([`Body`]).
+/// a row are mobile and off the near list ([`kicks_and_drift_block4`], the same bits).
+/// Without `FINAL`, `id` is not read and no particle is reported; with `FINAL` and
+/// `body`, the forces get gravity off `body`'s near list first ([`Body`]).
 ///
 /// # Safety
 /// The CPU must have AVX2.
