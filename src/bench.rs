@@ -19,8 +19,7 @@ pub const LAMMPS_KE_2000: f64 = 8805.7998;
 /// The snapshot as a data file.
 pub fn heap_snapshot() -> LammpsData {
     let name = Path::new("heap_snapshot.data.gz");
-    // (decompressed on a second thread meanwhile, when the pool has one)
-    LammpsData::from_bytes(name, HEAP_SNAPSHOT, rayon::current_num_threads() > 1)
+    LammpsData::from_bytes(name, HEAP_SNAPSHOT, crate::lammps_io::overlap_reads())
         .expect("embedded snapshot parses")
 }
 

@@ -26,3 +26,10 @@ pub fn particle_from_atom(a: &DataAtom, frozen: bool) -> ParticleInit {
         frozen,
     }
 }
+
+/// Whether data files are decompressed on a second thread while they are parsed
+/// (`LammpsData::from_bytes`): when the command's pool has more than one thread, so that a
+/// 1-thread run stays on one core.
+pub fn overlap_reads() -> bool {
+    rayon::current_num_threads() > 1
+}

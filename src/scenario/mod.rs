@@ -381,7 +381,7 @@ fn validate(
     let mut data = None;
     if let Some(ps) = &s.particles {
         let p = base_dir.join(&ps.data_file);
-        match LammpsData::read_with(&p, rayon::current_num_threads() > 1) {
+        match LammpsData::read_with(&p, crate::lammps_io::overlap_reads()) {
             Err(e) => ck.err("particles.data_file", format!("{e}")),
             Ok(dat) => {
                 for a in &dat.atoms {

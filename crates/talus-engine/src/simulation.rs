@@ -1711,10 +1711,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
         if k + 4 <= n && (frozen.as_ptr().add(k) as *const u32).read_unaligned() == 0 {
             let near_free = match (FINAL, body) {
                 (true, Some(b)) => {
-                    while next_near < b.near.len() && (b.near[next_near] as usize) < b.first + k {
-                        next_near += 1;
-                    }
-                    next_near == b.near.len() || b.near[next_near] as usize >= b.first + k + 4
+                    near_from(b.near, &mut next_near, b.first + k) >= b.first + k + 4
                 }
                 _ => true,
             };
@@ -1743,6 +1740,8 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
                 // (`max_pd` keeps its second operand where the first is NaN, as `f64::max`
                 // keeps the number)
                 moved_v = _mm256_max_pd(d2, moved_v);
+                // (`note_mover`'s test in the lanes: `d2 >= MOVER_NORM` or NaN; calling it
+                // lane by lane made the pass 5-8% slower)
                 let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(
                     d2,
                     _mm256_set1_pd(MOVER_NORM),
@@ -1767,10 +1766,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
         if let (true, Some(b)) = (FINAL, body) {
             // gravity (`f + m g`, lane by lane, as `body_forces_chunk`), unless the
             // particle is on the near list (which got it, and the walls after it, before)
-            while next_near < b.near.len() && (b.near[next_near] as usize) < b.first + k {
-                next_near += 1;
-            }
-            if next_near == b.near.len() || b.near[next_near] as usize != b.first + k {
+            if near_from(b.near, &mut next_near, b.first + k) != b.first + k {
                 fv = _mm256_add_pd(fv, _mm256_mul_pd(_mm256_set1_pd(b.mass[k]), gv));
             }
         }
@@ -1803,6 +1799,17 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
         moved = moved.max(l);
     }
     (bad, (moved, count as u32))
+}
+
+/// The first slot of the (increasing) near list `near` at or after `slot`, `usize::MAX`
+/// past its end; `at` is advanced over the entries below `slot` (calls with increasing
+/// slots walk the list once).
+#[inline(always)]
+fn near_from(near: &[u32], at: &mut usize, slot: usize) -> usize {
+    while *at < near.len() && (near[*at] as usize) < slot {
+        *at += 1;
+    }
+    near.get(*at).map_or(usize::MAX, |&s| s as usize)
 }
 
 /// Four records of three doubles, in three vectors (lane `j` of vector `r` is field

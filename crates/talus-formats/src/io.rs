@@ -171,13 +171,14 @@ pub fn text_pieces(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use std::io::Write;
 
-    fn gz(text: &str) -> Vec<u8> {
+    /// `text` as one gzip member (for the tests of this crate).
+    pub(crate) fn gz(text: impl AsRef<[u8]>) -> Vec<u8> {
         let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-        e.write_all(text.as_bytes()).unwrap();
+        e.write_all(text.as_ref()).unwrap();
         e.finish().unwrap()
     }
 
@@ -225,7 +226,7 @@ mod tests {
             "one\ntwo\n"
         );
         // two members: the trailer's length is the last member's only
-        let mut both = gz(&"a".repeat(100_000));
+        let mut both = gz("a".repeat(100_000));
         both.extend(gz("b"));
         let text = text_from_bytes(name, &both).unwrap();
         assert_eq!(text.len(), 100_001);

@@ -580,6 +580,7 @@ pub fn read_dump(path: &Path) -> Result<Vec<DumpFrame>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::tests::gz;
 
     const SAMPLE: &str = "title line\n\n2 atoms\n1 atom types\n\n-1.0 1.0 xlo xhi\n-1.0 1.0 ylo yhi\n-1 1 zlo zhi\n\nAtoms # sphere\n\n1 1 0.1 2.5 -0.1 0.0 0.0\n2 1 0.1 2.5 0.1 0.04 0.03\n\nVelocities\n\n1 5.0 0.5 0.0 10.0 -20.0 30.0\n2 -5.0 -0.5 0.2 -15.0 5.0 25.0\n";
 
@@ -677,13 +678,6 @@ mod tests {
         text
     }
 
-    fn gzip(text: &[u8]) -> Vec<u8> {
-        use std::io::Write;
-        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-        e.write_all(text).unwrap();
-        e.finish().unwrap()
-    }
-
     #[test]
     fn a_file_read_in_pieces_is_the_file_read_whole() {
         let name = Path::new("t.data.gz");
@@ -694,14 +688,12 @@ mod tests {
         assert_eq!(whole.atoms.len(), 12_000);
         assert_eq!(whole.atoms[11_999].omega[2], 0.1 * 11_999.0);
         for overlap in [false, true] {
-            assert!(
-                LammpsData::from_bytes(name, &gzip(text.as_bytes()), overlap).unwrap() == whole
-            );
+            assert!(LammpsData::from_bytes(name, &gz(text.as_bytes()), overlap).unwrap() == whole);
             assert!(LammpsData::from_bytes(name, text.as_bytes(), overlap).unwrap() == whole);
         }
         // the same first error, with its line, at whatever piece it is met
         let err =
-            |text: &[u8], overlap: bool| match LammpsData::from_bytes(name, &gzip(text), overlap) {
+            |text: &[u8], overlap: bool| match LammpsData::from_bytes(name, &gz(text), overlap) {
                 Ok(_) => "no error".to_string(),
                 Err(e) => e.to_string(),
             };
@@ -725,7 +717,7 @@ mod tests {
         );
         assert_eq!(err(&bytes, true), e);
         // and a damaged gzip stream before both
-        let mut cut = gzip(&bytes);
+        let mut cut = gz(&bytes);
         cut.truncate(cut.len() - 100);
         let cut_err = |overlap| {
             LammpsData::from_bytes(name, &cut, overlap)
