@@ -147,6 +147,11 @@ pub struct BenchResult {
     pub steady_allocations: Option<u64>,
     /// Heap bytes in use after set-up, per particle.
     pub bytes_per_particle: Option<f64>,
+    /// Each worker's busy share of the pair loops' wall time and its kernels' time a
+    /// pair, over the timed steps (this process's pool).
+    pub pair_threads: Vec<talus_engine::ThreadShare>,
+    /// Summed wall time of the pair loops over the timed steps, seconds.
+    pub pair_loop_s: f64,
 }
 
 impl BenchResult {
@@ -178,6 +183,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let checks0 = (ck.checks, ck.kept, ck.seconds);
     let fails0 = (ck.failed_far, ck.tested, ck.searched);
     let parts0 = sim.neighbor.build_seconds;
+    sim.tally.reset();
     let t1 = Instant::now();
     sim.run(steps / 2);
     let allocs_mid = heap.map(|h| (h.0)());
@@ -217,7 +223,31 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         checksum: sim.checksum(),
         steady_allocations,
         bytes_per_particle,
+        pair_threads: sim.tally.shares(),
+        pair_loop_s: sim.tally.loop_seconds(),
     }
+}
+
+/// The report's line on the pair loop's threads: the loops' summed wall time, each
+/// worker's busy share of it and its kernels' nanoseconds a pair, in the pool's order (a
+/// slowed worker shows as a larger time a pair, a waiting one as a smaller share).
+pub fn pair_threads_line(r: &BenchResult) -> String {
+    let busy: Vec<String> = r
+        .pair_threads
+        .iter()
+        .map(|t| format!("{:.1}%", 100.0 * t.busy))
+        .collect();
+    let speed: Vec<String> = r
+        .pair_threads
+        .iter()
+        .map(|t| format!("{:.2}", t.ns_per_pair))
+        .collect();
+    format!(
+        "pair loop threads: {:.3} s; busy {}; kernels {} ns a pair",
+        r.pair_loop_s,
+        busy.join(" "),
+        speed.join(" ")
+    )
 }
 
 /// The report printed by `talus bench`.
@@ -242,6 +272,7 @@ pub fn report(name: &str, r: &BenchResult) -> String {
         let _ = write!(s, " {n} {t:.3} s ({:.1}%)", 100.0 * t / total);
     }
     let _ = writeln!(s);
+    let _ = writeln!(s, "{}", pair_threads_line(r));
     let _ = writeln!(
         s,
         "neighbour build parts: bin {:.3} s, rows {:.3} s, concat {:.3} s, place {:.3} s, incidence {:.3} s, ghosts {:.3} s",

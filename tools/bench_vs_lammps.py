@@ -90,7 +90,7 @@ def main():
         ratio("Talus MPI 1 rank", "LAMMPS 1 rank")
         ratio("Talus MPI 2 ranks", "Talus MPI 1 rank")
     for k, v in extra.items():
-        last = [l for l in v.splitlines() if "kinetic" in l or "checksum" in l or "phases" in l or "builds" in l]
+        last = [l for l in v.splitlines() if "kinetic" in l or "checksum" in l or "phases" in l or "builds" in l or "pair loop threads" in l]
         print(f"{k}: " + " | ".join(last))
 
 

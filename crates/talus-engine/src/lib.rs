@@ -39,5 +39,5 @@ pub use simulation::{
     BlowUp, ContactTable, EngineState, FlowCounters, SimConfig, Simulation, StepStats,
 };
 pub use skin_check::NeighborCheck;
-pub use timers::Timers;
+pub use timers::{ThreadShare, ThreadTally, Timers};
 pub use wall::{Wall, WallSide};

@@ -27,7 +27,7 @@ use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
 use crate::skin_check::{ghost_halo, NeighborCheck, SkinCheck, FAR_SKINS, FAST_SKINS, MOVER_NORM};
-use crate::timers::{Phase, Timers};
+use crate::timers::{Phase, ThreadTally, Timers};
 use crate::vec3::{Vec3, ZERO};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -199,6 +199,8 @@ pub struct Simulation {
     pub step: u64,
     /// Time spent per phase.
     pub timers: Timers,
+    /// Per-thread busy time and pair-kernel speed in the pair loop.
+    pub tally: ThreadTally,
     /// Inflow and outflow totals.
     pub counters: FlowCounters,
     /// Diagnostics of the last force evaluation.
@@ -305,6 +307,7 @@ impl Simulation {
             neighbor: NeighborList::new(skin),
             step: 0,
             timers: Timers::default(),
+            tally: ThreadTally::default(),
             counters: FlowCounters::default(),
             stats: StepStats::default(),
             pending_insert: Vec::new(),
@@ -1226,6 +1229,9 @@ impl Simulation {
         );
         let deps = &self.gather_deps;
         deps.arm();
+        self.tally.fit(rayon::current_num_threads());
+        let tally = &self.tally;
+        let loop_start = Instant::now();
         let nl = &mut self.neighbor;
         let p = &mut self.particles;
         // 1. pairs, by owner rows: the owner's sum over its higher-id partners, and each
@@ -1276,6 +1282,7 @@ impl Simulation {
                 // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
                 // rows belong to that chunk only, and every pair writes its own entry of
                 // `lower` (partner positions are distinct).
+                let began = Instant::now();
                 let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                 let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
                 // the chunk's touching pairs in this thread's store (room for its pairs and
@@ -1303,6 +1310,7 @@ impl Simulation {
                         )
                     }
                 });
+                let kernel_done = Instant::now();
                 // the sums over lower partners of the chunks whose entries are complete
                 // now (this chunk's rows written, and every other chunk writing there
                 // done): made while those entries are still in the caches
@@ -1332,8 +1340,15 @@ impl Simulation {
                         tb,
                     );
                 }
+                tally.slot().add(
+                    (pe - ps) as u64,
+                    (kernel_done - began).as_nanos() as u64,
+                    began.elapsed().as_nanos() as u64,
+                );
             });
         }
+        let loop_ns = loop_start.elapsed().as_nanos() as u64;
+        self.tally.add_loop(loop_ns);
         let mut stats = StepStats::none();
         for (c, s) in self.chunk_stats[..nchunks].iter().enumerate() {
             if c < n_local_chunks {

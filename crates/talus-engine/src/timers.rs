@@ -2,6 +2,7 @@
 //! time went.
 
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// The phases of a time step.
@@ -83,5 +84,117 @@ impl Timers {
             ("other", self.other),
             ("comm", self.comm),
         ]
+    }
+}
+
+/// Per-thread tallies of the pair loop (the pair kernels and the sums over lower partners
+/// made inside it): how long each worker of the pool was busy in it against the loop's
+/// wall time, and how many pairs its kernels went through in how long, so that a run on
+/// several threads can say whether its threads waited or were slowed (a host's other
+/// work, shared caches). Workers are the pool's (`rayon::current_thread_index`; the
+/// caller of the loop is one of them); a pool larger than the tally when the loop starts
+/// grows it first.
+#[derive(Debug, Default)]
+pub struct ThreadTally {
+    slots: Vec<TallySlot>,
+    /// Summed wall time of the pair loops, nanoseconds.
+    loop_ns: u64,
+}
+
+/// One worker's counters, a cache line pair of its own (no false sharing between
+/// workers).
+#[derive(Debug, Default)]
+#[repr(align(128))]
+pub(crate) struct TallySlot {
+    busy_ns: AtomicU64,
+    kernel_ns: AtomicU64,
+    pairs: AtomicU64,
+}
+
+impl TallySlot {
+    /// Adds a chunk's kernel: `pairs` pairs in `kernel_ns`, and `busy_ns` for the whole of
+    /// the chunk's work.
+    #[inline]
+    pub(crate) fn add(&self, pairs: u64, kernel_ns: u64, busy_ns: u64) {
+        self.pairs.fetch_add(pairs, Ordering::Relaxed);
+        self.kernel_ns.fetch_add(kernel_ns, Ordering::Relaxed);
+        self.busy_ns.fetch_add(busy_ns, Ordering::Relaxed);
+    }
+}
+
+/// What one worker did in the pair loops since the last [`ThreadTally::reset`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ThreadShare {
+    /// Its busy time over the loops' wall time (0 to 1, a little above for rounding).
+    pub busy: f64,
+    /// Pairs its kernels went through.
+    pub pairs: u64,
+    /// Nanoseconds of kernel a pair (NaN when it took none).
+    pub ns_per_pair: f64,
+}
+
+impl ThreadTally {
+    /// Room for `threads` workers (allocates only when the pool is larger than before).
+    pub(crate) fn fit(&mut self, threads: usize) {
+        if self.slots.len() < threads {
+            self.slots.resize_with(threads, TallySlot::default);
+        }
+    }
+
+    /// The calling worker's counters (the first one outside a pool).
+    #[inline]
+    pub(crate) fn slot(&self) -> &TallySlot {
+        let i = rayon::current_thread_index().unwrap_or(0);
+        &self.slots[i.min(self.slots.len() - 1)]
+    }
+
+    /// Adds a pair loop's wall time.
+    pub(crate) fn add_loop(&mut self, ns: u64) {
+        self.loop_ns += ns;
+    }
+
+    /// Zeroes every count.
+    pub fn reset(&mut self) {
+        self.loop_ns = 0;
+        for s in &mut self.slots {
+            *s = TallySlot::default();
+        }
+    }
+
+    /// Summed wall time of the pair loops since the last reset, seconds.
+    pub fn loop_seconds(&self) -> f64 {
+        self.loop_ns as f64 * 1e-9
+    }
+
+    /// Every worker's share, in the pool's order, up to the last that took part.
+    pub fn shares(&self) -> Vec<ThreadShare> {
+        let last = self
+            .slots
+            .iter()
+            .rposition(|s| s.busy_ns.load(Ordering::Relaxed) > 0)
+            .map_or(0, |k| k + 1);
+        self.slots[..last]
+            .iter()
+            .map(|s| {
+                let (busy, kernel, pairs) = (
+                    s.busy_ns.load(Ordering::Relaxed) as f64,
+                    s.kernel_ns.load(Ordering::Relaxed) as f64,
+                    s.pairs.load(Ordering::Relaxed),
+                );
+                ThreadShare {
+                    busy: if self.loop_ns > 0 {
+                        busy / self.loop_ns as f64
+                    } else {
+                        0.0
+                    },
+                    pairs,
+                    ns_per_pair: if pairs > 0 {
+                        kernel / pairs as f64
+                    } else {
+                        f64::NAN
+                    },
+                }
+            })
+            .collect()
     }
 }

@@ -152,3 +152,47 @@ fn save_and_restore_continues_bit_for_bit() {
     assert_eq!(second.step, 1500);
     assert_eq!(whole.checksum(), second.checksum());
 }
+
+/// The pair loop's tally counts every pair of every step once, whatever the thread count,
+/// puts each worker's busy time within the loops' wall time, and is zeroed by a reset.
+#[test]
+fn the_pair_tally_counts_every_pair_once() {
+    for n in [1, 2, 3] {
+        with_threads(n, || {
+            let _awake = talus_engine::KeepAwake::new();
+            let mut sim = settle(true);
+            sim.run(20);
+            sim.tally.reset();
+            let mut want = 0u64;
+            for _ in 0..60 {
+                sim.step();
+                want += sim.neighbor.n_pairs() as u64;
+            }
+            let shares = sim.tally.shares();
+            assert!(
+                !shares.is_empty() && shares.len() <= n,
+                "{n} threads: {shares:?}"
+            );
+            let got: u64 = shares.iter().map(|s| s.pairs).sum();
+            assert_eq!(got, want, "{n} threads: {shares:?}");
+            let busy: f64 = shares.iter().map(|s| s.busy).sum();
+            assert!(sim.tally.loop_seconds() > 0.0);
+            for s in &shares {
+                // (a worker may take no chunk of a small loop)
+                assert!(
+                    s.busy >= 0.0 && s.busy <= 1.0 + 1e-3,
+                    "{n} threads: {shares:?}"
+                );
+                assert!(s.pairs == 0 || s.busy > 0.0, "{n} threads: {shares:?}");
+                assert!(
+                    s.pairs == 0 || s.ns_per_pair > 0.0,
+                    "{n} threads: {shares:?}"
+                );
+            }
+            assert!(busy <= n as f64 + 1e-3);
+            sim.tally.reset();
+            assert!(sim.tally.shares().is_empty());
+            assert_eq!(sim.tally.loop_seconds(), 0.0);
+        });
+    }
+}
