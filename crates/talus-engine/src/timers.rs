@@ -198,3 +198,45 @@ impl ThreadTally {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Shares are each worker's own counts over the loops' wall time, in the pool's
+    /// order up to the last worker that took part; a reset zeroes them.
+    #[test]
+    fn shares_are_each_workers_counts() {
+        let mut t = ThreadTally::default();
+        t.fit(3);
+        // outside a pool: the first slot
+        t.slot().add(100, 1_000, 1_500);
+        t.slots[2].add(50, 1_000, 2_000);
+        t.add_loop(4_000);
+        t.add_loop(1_000);
+        assert!((t.loop_seconds() - 5e-6).abs() < 1e-18);
+        let s = t.shares();
+        assert_eq!(s.len(), 3);
+        assert_eq!((s[0].busy, s[0].pairs, s[0].ns_per_pair), (0.3, 100, 10.0));
+        assert_eq!((s[1].busy, s[1].pairs), (0.0, 0));
+        assert!(s[1].ns_per_pair.is_nan());
+        assert_eq!((s[2].busy, s[2].pairs, s[2].ns_per_pair), (0.4, 50, 20.0));
+        // a larger pool grows the tally, a smaller one keeps it
+        t.fit(2);
+        assert_eq!(t.slots.len(), 3);
+        t.fit(5);
+        assert_eq!(t.slots.len(), 5);
+        assert_eq!(t.shares().len(), 3);
+        t.reset();
+        assert!(t.shares().is_empty());
+        assert_eq!(t.loop_seconds(), 0.0);
+        // inside a pool, each worker its own slot
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        pool.broadcast(|ctx| t.slot().add(ctx.index() as u64 + 1, 1, 1));
+        let s = t.shares();
+        assert_eq!((s.len(), s[0].pairs, s[1].pairs), (2, 1, 2));
+    }
+}
