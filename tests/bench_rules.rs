@@ -85,6 +85,34 @@ fn both_rules_give_the_same_physics() {
     let (a, b) = (ke(&lammps), ke(&relative));
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");
+    // the pair loop's threads: its seconds (within the steps'), then each of the two
+    // workers' busy share and kernel time a pair
+    let line = field(&relative, "pair loop threads: ");
+    let steps_s = number(field(&relative, "setup: ").split("steps: ").nth(1).unwrap());
+    let loop_s = number(line);
+    assert!(loop_s > 0.0 && loop_s <= steps_s, "{line}");
+    let busy: Vec<f64> = line
+        .split("busy ")
+        .nth(1)
+        .unwrap()
+        .split(';')
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .map(|b| b.strip_suffix('%').unwrap().parse().unwrap())
+        .collect();
+    let ns: Vec<f64> = line
+        .split("kernels ")
+        .nth(1)
+        .unwrap()
+        .strip_suffix(" ns a pair")
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(busy.len() == 2 && ns.len() == 2, "{line}");
+    assert!(busy.iter().all(|&b| b > 0.0 && b <= 100.1), "{line}");
+    assert!(ns.iter().all(|&v| v > 0.0 && v.is_finite()), "{line}");
 }
 
 /// `talus bench cores` reports a positive, finite throughput ratio per kind of loop, in

@@ -1279,10 +1279,10 @@ impl Simulation {
                     rows.pair_start[first] as usize,
                     rows.pair_start[last] as usize,
                 );
+                let began = Instant::now();
                 // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
                 // rows belong to that chunk only, and every pair writes its own entry of
                 // `lower` (partner positions are distinct).
-                let began = Instant::now();
                 let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                 let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
                 // the chunk's touching pairs in this thread's store (room for its pairs and
