@@ -1,7 +1,7 @@
 //! `talus bench heap --check lammps|relative`: both rebuild rules run the benchmark to the
 //! same physics (kinetic energies agree to the digits chaos allows over 200 steps), the
-//! relative rule with fewer builds, and the report names its builds, checks and pair-loop threads
-//! (lines other tools read).
+//! relative rule with fewer builds, and the report names its builds, checks and
+//! pair-loop threads (lines other tools read).
 
 use std::process::Command;
 
