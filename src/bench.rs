@@ -229,8 +229,12 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
 }
 
 /// The report's line on the pair loop's threads: the loops' summed wall time, each
-/// worker's busy share of it and its kernels' nanoseconds a pair, in the pool's order (a
-/// slowed worker shows as a larger time a pair, a waiting one as a smaller share).
+/// worker's busy share of it, its kernels' nanoseconds a pair (and all workers' together)
+/// and its pairs' share in contact, in the pool's order. A waiting worker shows as a
+/// smaller busy share; workers slowed by working at once as a time a pair together above
+/// one thread's. The workers take their chunks from the two ends of the particle order,
+/// whose pairs differ (their share in contact, for one), so their own times a pair differ
+/// with the region as much as with their speed.
 pub fn pair_threads_line(r: &BenchResult) -> String {
     let busy: Vec<String> = r
         .pair_threads
@@ -242,11 +246,27 @@ pub fn pair_threads_line(r: &BenchResult) -> String {
         .iter()
         .map(|t| format!("{:.2}", t.ns_per_pair))
         .collect();
+    let touching: Vec<String> = r
+        .pair_threads
+        .iter()
+        .map(|t| format!("{:.3}", t.contacts as f64 / t.pairs.max(1) as f64))
+        .collect();
+    // (all workers' kernel time over all pairs: against one thread's, what working at
+    // once costs each)
+    let (ns, pairs) = r
+        .pair_threads
+        .iter()
+        .filter(|t| t.pairs > 0)
+        .fold((0.0, 0u64), |(ns, n), t| {
+            (ns + t.ns_per_pair * t.pairs as f64, n + t.pairs)
+        });
     format!(
-        "pair loop threads: {:.3} s; busy {}; kernels {} ns a pair",
+        "pair loop threads: {:.3} s; busy {}; kernels {} ns a pair (together {:.2}); {} contacts a pair",
         r.pair_loop_s,
         busy.join(" "),
-        speed.join(" ")
+        speed.join(" "),
+        ns / pairs.max(1) as f64,
+        touching.join(" ")
     )
 }
 

@@ -105,7 +105,8 @@ fn both_rules_give_the_same_physics() {
         .split("kernels ")
         .nth(1)
         .unwrap()
-        .strip_suffix(" ns a pair")
+        .split(" ns a pair")
+        .next()
         .unwrap()
         .split_whitespace()
         .map(|v| v.parse().unwrap())
@@ -113,6 +114,30 @@ fn both_rules_give_the_same_physics() {
     assert!(busy.len() == 2 && ns.len() == 2, "{line}");
     assert!(busy.iter().all(|&b| b > 0.0 && b <= 100.1), "{line}");
     assert!(ns.iter().all(|&v| v > 0.0 && v.is_finite()), "{line}");
+    let together: f64 = line
+        .split("(together ")
+        .nth(1)
+        .unwrap()
+        .split(')')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        together >= ns[0].min(ns[1]) * 0.999 && together <= ns[0].max(ns[1]) * 1.001,
+        "{line}"
+    );
+    let touching: Vec<f64> = line
+        .split("); ")
+        .nth(1)
+        .unwrap()
+        .strip_suffix(" contacts a pair")
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(touching.len() == 2, "{line}");
+    assert!(touching.iter().all(|&v| v > 0.0 && v < 1.0), "{line}");
 }
 
 /// `talus bench cores` reports a positive, finite throughput ratio per kind of loop, in

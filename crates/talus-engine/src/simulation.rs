@@ -1342,6 +1342,7 @@ impl Simulation {
                 }
                 tally.slot().add(
                     (pe - ps) as u64,
+                    st.contacts as u64,
                     (kernel_done - began).as_nanos() as u64,
                     began.elapsed().as_nanos() as u64,
                 );

@@ -109,14 +109,16 @@ pub(crate) struct TallySlot {
     busy_ns: AtomicU64,
     kernel_ns: AtomicU64,
     pairs: AtomicU64,
+    contacts: AtomicU64,
 }
 
 impl TallySlot {
-    /// Adds a chunk's kernel: `pairs` pairs in `kernel_ns`, and `busy_ns` for the whole of
-    /// the chunk's work.
+    /// Adds a chunk's kernel: `pairs` pairs, `contacts` of them touching, in `kernel_ns`,
+    /// and `busy_ns` for the whole of the chunk's work.
     #[inline]
-    pub(crate) fn add(&self, pairs: u64, kernel_ns: u64, busy_ns: u64) {
+    pub(crate) fn add(&self, pairs: u64, contacts: u64, kernel_ns: u64, busy_ns: u64) {
         self.pairs.fetch_add(pairs, Ordering::Relaxed);
+        self.contacts.fetch_add(contacts, Ordering::Relaxed);
         self.kernel_ns.fetch_add(kernel_ns, Ordering::Relaxed);
         self.busy_ns.fetch_add(busy_ns, Ordering::Relaxed);
     }
@@ -129,6 +131,10 @@ pub struct ThreadShare {
     pub busy: f64,
     /// Pairs its kernels went through.
     pub pairs: u64,
+    /// Of those, the pairs in contact (the kernels' second pass, the contact law, runs
+    /// on these only, so the time a pair depends on their share, which differs between
+    /// regions of a heap and so between workers).
+    pub contacts: u64,
     /// Nanoseconds of kernel a pair (NaN when it took none).
     pub ns_per_pair: f64,
 }
@@ -176,10 +182,11 @@ impl ThreadTally {
         self.slots[..last]
             .iter()
             .map(|s| {
-                let (busy, kernel, pairs) = (
+                let (busy, kernel, pairs, contacts) = (
                     s.busy_ns.load(Ordering::Relaxed) as f64,
                     s.kernel_ns.load(Ordering::Relaxed) as f64,
                     s.pairs.load(Ordering::Relaxed),
+                    s.contacts.load(Ordering::Relaxed),
                 );
                 ThreadShare {
                     busy: if self.loop_ns > 0 {
@@ -188,6 +195,7 @@ impl ThreadTally {
                         0.0
                     },
                     pairs,
+                    contacts,
                     ns_per_pair: if pairs > 0 {
                         kernel / pairs as f64
                     } else {
@@ -210,17 +218,19 @@ mod tests {
         let mut t = ThreadTally::default();
         t.fit(3);
         // outside a pool: the first slot
-        t.slot().add(100, 1_000, 1_500);
-        t.slots[2].add(50, 1_000, 2_000);
+        t.slot().add(100, 60, 1_000, 1_500);
+        t.slots[2].add(50, 20, 1_000, 2_000);
         t.add_loop(4_000);
         t.add_loop(1_000);
         assert!((t.loop_seconds() - 5e-6).abs() < 1e-18);
         let s = t.shares();
         assert_eq!(s.len(), 3);
-        assert_eq!((s[0].busy, s[0].pairs, s[0].ns_per_pair), (0.3, 100, 10.0));
+        assert_eq!((s[0].busy, s[0].pairs, s[0].contacts), (0.3, 100, 60));
+        assert_eq!(s[0].ns_per_pair, 10.0);
         assert_eq!((s[1].busy, s[1].pairs), (0.0, 0));
         assert!(s[1].ns_per_pair.is_nan());
-        assert_eq!((s[2].busy, s[2].pairs, s[2].ns_per_pair), (0.4, 50, 20.0));
+        assert_eq!((s[2].busy, s[2].pairs, s[2].contacts), (0.4, 50, 20));
+        assert_eq!(s[2].ns_per_pair, 20.0);
         // a larger pool grows the tally, a smaller one keeps it
         t.fit(2);
         assert_eq!(t.slots.len(), 3);
@@ -235,7 +245,7 @@ mod tests {
             .num_threads(2)
             .build()
             .unwrap();
-        pool.broadcast(|ctx| t.slot().add(ctx.index() as u64 + 1, 1, 1));
+        pool.broadcast(|ctx| t.slot().add(ctx.index() as u64 + 1, 0, 1, 1));
         let s = t.shares();
         assert_eq!((s.len(), s[0].pairs, s[1].pairs), (2, 1, 2));
     }

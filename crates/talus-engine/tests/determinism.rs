@@ -153,7 +153,8 @@ fn save_and_restore_continues_bit_for_bit() {
     assert_eq!(whole.checksum(), second.checksum());
 }
 
-/// The pair loop's tally counts every pair of every step once, whatever the thread count,
+/// The pair loop's tally counts every pair and contact of every step once, whatever the
+/// thread count,
 /// puts each worker's busy time within the loops' wall time, and is zeroed by a reset.
 #[test]
 fn the_pair_tally_counts_every_pair_once() {
@@ -161,12 +162,14 @@ fn the_pair_tally_counts_every_pair_once() {
         with_threads(n, || {
             let _awake = talus_engine::KeepAwake::new();
             let mut sim = settle(true);
-            sim.run(20);
+            // (settled far enough for contacts)
+            sim.run(800);
             sim.tally.reset();
-            let mut want = 0u64;
+            let (mut want, mut touching) = (0u64, 0u64);
             for _ in 0..60 {
                 sim.step();
                 want += sim.neighbor.n_pairs() as u64;
+                touching += sim.stats.contacts as u64;
             }
             let shares = sim.tally.shares();
             assert!(
@@ -175,6 +178,9 @@ fn the_pair_tally_counts_every_pair_once() {
             );
             let got: u64 = shares.iter().map(|s| s.pairs).sum();
             assert_eq!(got, want, "{n} threads: {shares:?}");
+            let contacts: u64 = shares.iter().map(|s| s.contacts).sum();
+            assert!(touching > 0);
+            assert_eq!(contacts, touching, "{n} threads: {shares:?}");
             let busy: f64 = shares.iter().map(|s| s.busy).sum();
             assert!(sim.tally.loop_seconds() > 0.0);
             for s in &shares {
