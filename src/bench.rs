@@ -236,37 +236,22 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
 /// whose pairs differ (their share in contact, for one), so their own times a pair differ
 /// with the region as much as with their speed.
 pub fn pair_threads_line(r: &BenchResult) -> String {
-    let busy: Vec<String> = r
-        .pair_threads
-        .iter()
-        .map(|t| format!("{:.1}%", 100.0 * t.busy))
-        .collect();
-    let speed: Vec<String> = r
-        .pair_threads
-        .iter()
-        .map(|t| format!("{:.2}", t.ns_per_pair))
-        .collect();
-    let touching: Vec<String> = r
-        .pair_threads
-        .iter()
-        .map(|t| format!("{:.3}", t.contacts as f64 / t.pairs.max(1) as f64))
-        .collect();
+    let each = |f: &dyn Fn(&talus_engine::ThreadShare) -> String| {
+        r.pair_threads.iter().map(f).collect::<Vec<_>>().join(" ")
+    };
     // (all workers' kernel time over all pairs: against one thread's, what working at
     // once costs each)
-    let (ns, pairs) = r
+    let (kernel, pairs) = r
         .pair_threads
         .iter()
-        .filter(|t| t.pairs > 0)
-        .fold((0.0, 0u64), |(ns, n), t| {
-            (ns + t.ns_per_pair * t.pairs as f64, n + t.pairs)
-        });
+        .fold((0u64, 0u64), |(k, n), t| (k + t.kernel_ns, n + t.pairs));
     format!(
         "pair loop threads: {:.3} s; busy {}; kernels {} ns a pair (together {:.2}); {} contacts a pair",
         r.pair_loop_s,
-        busy.join(" "),
-        speed.join(" "),
-        ns / pairs.max(1) as f64,
-        touching.join(" ")
+        each(&|t| format!("{:.1}%", 100.0 * t.busy)),
+        each(&|t| format!("{:.2}", t.ns_per_pair())),
+        kernel as f64 / pairs.max(1) as f64,
+        each(&|t| format!("{:.3}", t.contacts as f64 / t.pairs.max(1) as f64)),
     )
 }
 

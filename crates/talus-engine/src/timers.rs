@@ -135,8 +135,19 @@ pub struct ThreadShare {
     /// on these only, so the time a pair depends on their share, which differs between
     /// regions of a heap and so between workers).
     pub contacts: u64,
+    /// Nanoseconds in its kernels.
+    pub kernel_ns: u64,
+}
+
+impl ThreadShare {
     /// Nanoseconds of kernel a pair (NaN when it took none).
-    pub ns_per_pair: f64,
+    pub fn ns_per_pair(&self) -> f64 {
+        if self.pairs > 0 {
+            self.kernel_ns as f64 / self.pairs as f64
+        } else {
+            f64::NAN
+        }
+    }
 }
 
 impl ThreadTally {
@@ -182,25 +193,16 @@ impl ThreadTally {
         self.slots[..last]
             .iter()
             .map(|s| {
-                let (busy, kernel, pairs, contacts) = (
-                    s.busy_ns.load(Ordering::Relaxed) as f64,
-                    s.kernel_ns.load(Ordering::Relaxed) as f64,
-                    s.pairs.load(Ordering::Relaxed),
-                    s.contacts.load(Ordering::Relaxed),
-                );
+                let busy = s.busy_ns.load(Ordering::Relaxed) as f64;
                 ThreadShare {
                     busy: if self.loop_ns > 0 {
                         busy / self.loop_ns as f64
                     } else {
                         0.0
                     },
-                    pairs,
-                    contacts,
-                    ns_per_pair: if pairs > 0 {
-                        kernel / pairs as f64
-                    } else {
-                        f64::NAN
-                    },
+                    pairs: s.pairs.load(Ordering::Relaxed),
+                    contacts: s.contacts.load(Ordering::Relaxed),
+                    kernel_ns: s.kernel_ns.load(Ordering::Relaxed),
                 }
             })
             .collect()
@@ -226,11 +228,11 @@ mod tests {
         let s = t.shares();
         assert_eq!(s.len(), 3);
         assert_eq!((s[0].busy, s[0].pairs, s[0].contacts), (0.3, 100, 60));
-        assert_eq!(s[0].ns_per_pair, 10.0);
+        assert_eq!((s[0].kernel_ns, s[0].ns_per_pair()), (1_000, 10.0));
         assert_eq!((s[1].busy, s[1].pairs), (0.0, 0));
-        assert!(s[1].ns_per_pair.is_nan());
+        assert!(s[1].ns_per_pair().is_nan());
         assert_eq!((s[2].busy, s[2].pairs, s[2].contacts), (0.4, 50, 20));
-        assert_eq!(s[2].ns_per_pair, 20.0);
+        assert_eq!(s[2].ns_per_pair(), 20.0);
         // a larger pool grows the tally, a smaller one keeps it
         t.fit(2);
         assert_eq!(t.slots.len(), 3);

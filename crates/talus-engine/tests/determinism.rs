@@ -191,7 +191,7 @@ fn the_pair_tally_counts_every_pair_once() {
                 );
                 assert!(s.pairs == 0 || s.busy > 0.0, "{n} threads: {shares:?}");
                 assert!(
-                    s.pairs == 0 || s.ns_per_pair > 0.0,
+                    s.pairs == 0 || s.ns_per_pair() > 0.0,
                     "{n} threads: {shares:?}"
                 );
             }
