@@ -86,6 +86,11 @@ static POLLERS: AtomicUsize = AtomicUsize::new(0);
 /// A loop posted by [`for_each_index`]: `f(i)` for every `i < n`.
 struct Posted {
     f: *const (dyn Fn(usize) + Sync),
+    /// Work a taker with no index left does until every index is done (`true`: it did
+    /// some), see [`for_each_index_tail`].
+    tail: Option<*const (dyn Fn() -> bool + Sync)>,
+    /// The loop's indices.
+    n: usize,
     /// The indices not taken yet, `front..back`, as `front | back << 32`: the poster takes
     /// them from the front, the pollers from the back, so that each works through a
     /// contiguous run (neighbouring indices touch neighbouring memory).
@@ -143,6 +148,37 @@ impl Posted {
             }
             self.done.fetch_add(k, Ordering::AcqRel);
         }
+        if let Some(t) = self.tail {
+            // SAFETY: as `f`.
+            let t = unsafe { &*t };
+            loop {
+                let did = self.call_tail(t);
+                if did == Some(true) {
+                    continue;
+                }
+                if did.is_none() {
+                    break;
+                }
+                if self.done.load(Ordering::Acquire) >= self.n {
+                    // (work handed out by the last indices before this look)
+                    while self.call_tail(t) == Some(true) {}
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+        }
+    }
+
+    /// One call of the tail; `None` when it panicked (the panic kept as `f`'s).
+    fn call_tail(&self, t: &(dyn Fn() -> bool + Sync)) -> Option<bool> {
+        match std::panic::catch_unwind(AssertUnwindSafe(t)) {
+            Ok(did) => Some(did),
+            Err(e) => {
+                let mut p = self.panic.lock().unwrap_or_else(|e| e.into_inner());
+                p.get_or_insert(e);
+                None
+            }
+        }
     }
 }
 
@@ -193,18 +229,47 @@ pub const MAX_RUN: u64 = 8;
 /// [`for_each_index`] with runs of at most `max_run` indices (1: every index taken alone,
 /// for loops whose work gathers in a few indices).
 pub(crate) fn for_each_index_runs<F: Fn(usize) + Sync>(n: usize, max_run: u64, f: F) {
+    posted_loop(n, max_run, &f, None)
+}
+
+/// [`for_each_index`], where a thread that finds no index left calls `tail` (again while
+/// it returns `true`, else until every index is done, then until it returns `false`)
+/// instead of waiting idle: work the last indices hand out (the pair loop's last sums,
+/// in parts) is shared by whoever is free. When this returns, every `f(i)` and every
+/// `tail()` call is done, and `tail()` has returned `false` after the last `f(i)` (here,
+/// once more, on any path).
+pub(crate) fn for_each_index_tail<F: Fn(usize) + Sync, T: Fn() -> bool + Sync>(
+    n: usize,
+    f: F,
+    tail: T,
+) {
+    posted_loop(n, MAX_RUN, &f, Some(&tail));
+    while tail() {}
+}
+
+/// The loop of [`for_each_index_runs`] and [`for_each_index_tail`].
+fn posted_loop(
+    n: usize,
+    max_run: u64,
+    f: &(dyn Fn(usize) + Sync),
+    tail: Option<&(dyn Fn() -> bool + Sync)>,
+) {
     use rayon::prelude::*;
     if POLLERS.load(Ordering::Acquire) == 0 || n < 2 || n > u32::MAX as usize {
-        (0..n).into_par_iter().for_each(&f);
+        (0..n).into_par_iter().for_each(f);
         return;
     }
-    let dynf: &(dyn Fn(usize) + Sync) = &f;
-    // SAFETY: the lifetime is erased for the pollers, which stop using the loop before
+    // SAFETY: the lifetimes are erased for the pollers, which stop using the loop before
     // this function returns (it waits for every index to be done, withdraws the loop,
     // and waits for HELPING to reach 0).
-    let dynf: &'static (dyn Fn(usize) + Sync) = unsafe { std::mem::transmute(dynf) };
+    let dynf: &'static (dyn Fn(usize) + Sync) = unsafe { std::mem::transmute(f) };
+    // SAFETY: as `f`.
+    let tail: Option<&'static (dyn Fn() -> bool + Sync)> =
+        tail.map(|t| unsafe { std::mem::transmute(t) });
     let posted = Posted {
         f: dynf,
+        tail: tail.map(|t| t as *const _),
+        n,
         left: AtomicU64::new((n as u64) << 32),
         done: AtomicUsize::new(0),
         max_run: max_run.max(1),
@@ -215,7 +280,7 @@ pub(crate) fn for_each_index_runs<F: Fn(usize) + Sync>(n: usize, max_run: u64, f
         .compare_exchange(std::ptr::null_mut(), p, Ordering::AcqRel, Ordering::Acquire)
         .is_err()
     {
-        (0..n).into_par_iter().for_each(&f);
+        (0..n).into_par_iter().for_each(f);
         return;
     }
     posted.work(true);
@@ -250,6 +315,18 @@ pub(crate) fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T]
     let shared = crate::shared::SharedMut::new(items);
     // SAFETY: every index is taken once.
     for_each_index(n, |i| f(i, unsafe { shared.get_mut(i) }));
+}
+
+/// [`for_each_mut`] with a tail, as [`for_each_index_tail`].
+pub(crate) fn for_each_mut_tail<T: Send, F: Fn(usize, &mut T) + Sync, G: Fn() -> bool + Sync>(
+    items: &mut [T],
+    f: F,
+    tail: G,
+) {
+    let n = items.len();
+    let shared = crate::shared::SharedMut::new(items);
+    // SAFETY: every index is taken once.
+    for_each_index_tail(n, |i| f(i, unsafe { shared.get_mut(i) }), tail);
 }
 
 /// [`for_each_mut`] with every item taken alone (see [`for_each_index_runs`]).
@@ -367,6 +444,58 @@ mod tests {
                     let mut out = Vec::new();
                     map_into(77, &mut out, 0usize, |i| i * i);
                     assert_eq!(out, (0..77).map(|i| i * i).collect::<Vec<_>>());
+                }
+            });
+        }
+    }
+
+    /// The work a loop's last index hands out to the tail runs once, all of it before the
+    /// loop returns, on pools of one to three threads, with and without pollers.
+    #[test]
+    fn the_tail_runs_what_the_last_index_hands_out() {
+        use std::sync::atomic::AtomicU32;
+        for threads in 1..=3 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                for awake in [false, true] {
+                    let _k = awake.then(KeepAwake::new);
+                    for (n, m) in [(1usize, 5usize), (2, 1), (40, 64), (300, 17)] {
+                        let (finished, handed, next) = (
+                            AtomicUsize::new(0),
+                            AtomicUsize::new(0),
+                            AtomicUsize::new(0),
+                        );
+                        let ran: Vec<AtomicU32> = (0..m).map(|_| AtomicU32::new(0)).collect();
+                        let take = || {
+                            let i = next.load(Ordering::Relaxed);
+                            if i < handed.load(Ordering::Acquire)
+                                && next
+                                    .compare_exchange(i, i + 1, Ordering::AcqRel, Ordering::Relaxed)
+                                    .is_ok()
+                            {
+                                ran[i].fetch_add(1, Ordering::Relaxed);
+                                return true;
+                            }
+                            // (a lost race: the caller calls again)
+                            i < handed.load(Ordering::Acquire)
+                        };
+                        for_each_index_tail(
+                            n,
+                            |_| {
+                                if finished.fetch_add(1, Ordering::AcqRel) + 1 == n {
+                                    handed.store(m, Ordering::Release);
+                                }
+                            },
+                            take,
+                        );
+                        assert!(
+                            ran.iter().all(|c| c.load(Ordering::Relaxed) == 1),
+                            "{threads} threads, n = {n}, m = {m}"
+                        );
+                    }
                 }
             });
         }

@@ -1273,81 +1273,116 @@ impl Simulation {
                 .map(|b| rows.pair_start[b[1]] - rows.pair_start[b[0]])
                 .max()
                 .unwrap_or(0) as usize;
-            crate::awake::for_each_mut(&mut self.chunk_stats[..nchunks], |c, st| {
-                let (first, last) = (bounds[c], bounds[c + 1]);
-                let (ps, pe) = (
-                    rows.pair_start[first] as usize,
-                    rows.pair_start[last] as usize,
+            // slots `r` of a chunk of locals whose entries are all written: adds the
+            // entries to their sums
+            let gather = |r: std::ops::Range<usize>| {
+                // SAFETY: the chunk's kernels are all done (its own among them), and only
+                // this thread got these slots (from `completed_by` or `take_tail`);
+                // nothing else touches their forces until the loop below.
+                let (fb, tb, lb) = unsafe {
+                    let (fs, ps) = (&nl.full_start, &nl.pair_start);
+                    (
+                        force.range(r.start, r.end),
+                        torque.range(r.start, r.end),
+                        lower.range(
+                            (fs[r.start] - ps[r.start]) as usize,
+                            (fs[r.end] - ps[r.end]) as usize,
+                        ),
+                    )
+                };
+                gather_chunk(
+                    r.start,
+                    &nl.full_start,
+                    &nl.pair_start,
+                    lb,
+                    &p.radius,
+                    fb,
+                    tb,
                 );
-                let began = Instant::now();
-                // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
-                // rows belong to that chunk only, and every pair writes its own entry of
-                // `lower` (partner positions are distinct).
-                let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
-                let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
-                // the chunk's touching pairs in this thread's store (room for its pairs and
-                // four spare entries), which stays in the caches from pass 1 to pass 2
-                *st = TOUCHING.with(|store| {
-                    let mut store = store.borrow_mut();
-                    store.make_room(most + 4);
-                    let mut touching = store.window(pe - ps + 4);
-                    // SAFETY: as above.
-                    unsafe {
-                        pair_rows_chunk(
-                            &state,
-                            table,
-                            &rows,
-                            first,
-                            hist,
-                            live,
-                            &lower,
-                            fc,
-                            tc,
-                            &mut touching,
-                            update,
-                            dt,
-                            zeroed && c < n_local_chunks,
-                        )
-                    }
-                });
-                let kernel_done = Instant::now();
-                // the sums over lower partners of the chunks whose entries are complete
-                // now (this chunk's rows written, and every other chunk writing there
-                // done): made while those entries are still in the caches
-                for b in deps.completed_by(c) {
+            };
+            // a part handed out by the last kernels, if any is left
+            let gather_part = || match deps.take_tail() {
+                Some((b, part)) => {
                     let r = chunk(b, n);
-                    // SAFETY: chunk b's kernels are all done (its own among them), and
-                    // only this thread got b from `completed_by`; nothing else touches
-                    // its forces until the loop below.
-                    let (fb, tb, lb) = unsafe {
-                        let (fs, ps) = (&nl.full_start, &nl.pair_start);
-                        (
-                            force.range(r.start, r.end),
-                            torque.range(r.start, r.end),
-                            lower.range(
-                                (fs[r.start] - ps[r.start]) as usize,
-                                (fs[r.end] - ps[r.end]) as usize,
-                            ),
-                        )
-                    };
-                    gather_chunk(
-                        r.start,
-                        &nl.full_start,
-                        &nl.pair_start,
-                        lb,
-                        &p.radius,
-                        fb,
-                        tb,
-                    );
+                    let size = CHUNK / GATHER_PARTS;
+                    let start = (r.start + part * size).min(r.end);
+                    gather(start..(start + size).min(r.end));
+                    true
                 }
-                tally.slot().add(
-                    (pe - ps) as u64,
-                    st.contacts as u64,
-                    (kernel_done - began).as_nanos() as u64,
-                    began.elapsed().as_nanos() as u64,
-                );
-            });
+                None => false,
+            };
+            let tail = || {
+                let began = Instant::now();
+                let did = gather_part();
+                if did {
+                    tally.slot().add(0, 0, 0, began.elapsed().as_nanos() as u64);
+                }
+                did
+            };
+            crate::awake::for_each_mut_tail(
+                &mut self.chunk_stats[..nchunks],
+                |c, st| {
+                    let (first, last) = (bounds[c], bounds[c + 1]);
+                    let (ps, pe) = (
+                        rows.pair_start[first] as usize,
+                        rows.pair_start[last] as usize,
+                    );
+                    let began = Instant::now();
+                    // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
+                    // rows belong to that chunk only, and every pair writes its own entry of
+                    // `lower` (partner positions are distinct).
+                    let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
+                    let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
+                    // the chunk's touching pairs in this thread's store (room for its pairs and
+                    // four spare entries), which stays in the caches from pass 1 to pass 2
+                    *st = TOUCHING.with(|store| {
+                        let mut store = store.borrow_mut();
+                        store.make_room(most + 4);
+                        let mut touching = store.window(pe - ps + 4);
+                        // SAFETY: as above.
+                        unsafe {
+                            pair_rows_chunk(
+                                &state,
+                                table,
+                                &rows,
+                                first,
+                                hist,
+                                live,
+                                &lower,
+                                fc,
+                                tc,
+                                &mut touching,
+                                update,
+                                dt,
+                                zeroed && c < n_local_chunks,
+                            )
+                        }
+                    });
+                    let kernel_done = Instant::now();
+                    // the sums over lower partners of the chunks whose entries are complete
+                    // now (this chunk's rows written, and every other chunk writing there
+                    // done): made while those entries are still in the caches; after the
+                    // loop's last kernels (whose worker would make several sums alone while
+                    // the others wait), handed out in parts to whoever is free
+                    if deps.kernels_were_last(nchunks) {
+                        deps.hand_out(deps.completed_by(c));
+                        while gather_part() {}
+                    } else {
+                        for b in deps.completed_by(c) {
+                            gather(chunk(b, n));
+                        }
+                    }
+                    tally.slot().add(
+                        (pe - ps) as u64,
+                        st.contacts as u64,
+                        (kernel_done - began).as_nanos() as u64,
+                        began.elapsed().as_nanos() as u64,
+                    );
+                },
+                tail,
+            );
         }
+        debug_assert!(self.gather_deps.take_tail().is_none());
         let loop_ns = loop_start.elapsed().as_nanos() as u64;
         self.tally.add_loop(loop_ns);
         let mut stats = StepStats::none();
@@ -2094,7 +2129,19 @@ struct GatherDeps {
     writers: Vec<u32>,
     /// Per chunk of locals: the writers not done yet in this step's pair loop.
     pending: Vec<std::sync::atomic::AtomicU32>,
+    /// Chunks of owner rows whose kernels are done in this step's pair loop.
+    kernels_done: std::sync::atomic::AtomicUsize,
+    /// The sums the loop's last kernels complete, in parts (`b * GATHER_PARTS + k`: part
+    /// `k` of chunk `b`), taken by whichever worker is free ([`GatherDeps::take_tail`]):
+    /// the first `tail_len` entries, handed out from `tail_next`.
+    tail: Vec<std::sync::atomic::AtomicU32>,
+    tail_len: std::sync::atomic::AtomicUsize,
+    tail_next: std::sync::atomic::AtomicUsize,
 }
+
+/// Parts of a chunk's sum over lower partners that the loop's last kernels hand out
+/// (slots of [`CHUNK`] / `GATHER_PARTS` each).
+const GATHER_PARTS: usize = 4;
 
 impl GatherDeps {
     /// Makes the dependencies again when the lists or chunks changed since they were made.
@@ -2144,6 +2191,11 @@ impl GatherDeps {
             self.pending
                 .resize_with(n_local_chunks, || std::sync::atomic::AtomicU32::new(0));
         }
+        if self.tail.len() < n_local_chunks * GATHER_PARTS {
+            self.tail.resize_with(n_local_chunks * GATHER_PARTS, || {
+                std::sync::atomic::AtomicU32::new(0)
+            });
+        }
         self.made_for.0 = nl.generation;
         self.made_for.1.clear();
         self.made_for.1.extend_from_slice(bounds);
@@ -2151,9 +2203,56 @@ impl GatherDeps {
 
     /// Sets every chunk's pending writers, before a pair loop.
     fn arm(&self) {
+        use std::sync::atomic::Ordering::Relaxed;
         for (p, &w) in self.pending.iter().zip(&self.writers) {
-            p.store(w, std::sync::atomic::Ordering::Relaxed);
+            p.store(w, Relaxed);
         }
+        self.kernels_done.store(0, Relaxed);
+        self.tail_len.store(0, Relaxed);
+        self.tail_next.store(0, Relaxed);
+    }
+
+    /// Counts a chunk's kernels done: whether they were the loop's last (of `nchunks`).
+    fn kernels_were_last(&self, nchunks: usize) -> bool {
+        self.kernels_done
+            .fetch_add(1, std::sync::atomic::Ordering::AcqRel)
+            + 1
+            == nchunks
+    }
+
+    /// Hands out the parts of chunks `sums` (the last kernels' caller only, once a loop).
+    fn hand_out(&self, sums: impl Iterator<Item = usize>) {
+        use std::sync::atomic::Ordering::{Relaxed, Release};
+        let mut k = 0;
+        for b in sums {
+            for part in 0..GATHER_PARTS {
+                self.tail[k].store((b * GATHER_PARTS + part) as u32, Relaxed);
+                k += 1;
+            }
+        }
+        // (release: a taker that sees the length sees the parts, and through the pending
+        // counts every writer's entries)
+        self.tail_len.store(k, Release);
+    }
+
+    /// The next part handed out, if any is left now: `(chunk, part)`.
+    fn take_tail(&self) -> Option<(usize, usize)> {
+        use std::sync::atomic::Ordering::{AcqRel, Acquire, Relaxed};
+        let len = self.tail_len.load(Acquire);
+        let mut i = self.tail_next.load(Relaxed);
+        while i < len {
+            match self
+                .tail_next
+                .compare_exchange_weak(i, i + 1, AcqRel, Relaxed)
+            {
+                Ok(_) => {
+                    let t = self.tail[i].load(Relaxed) as usize;
+                    return Some((t / GATHER_PARTS, t % GATHER_PARTS));
+                }
+                Err(now) => i = now,
+            }
+        }
+        None
     }
 
     /// Counts chunk `c`'s kernels done; the chunks whose last writer that was (each goes to
@@ -2860,7 +2959,8 @@ mod tests {
     /// The sums over lower partners made in the pair loop: every chunk that writes a
     /// chunk's entries is among its writers (a lattice of several chunks, periodic in all
     /// three axes so that pairs tie the first chunks to the last), and in any order of the
-    /// chunks' kernels each chunk of locals is summed once, after all its writers.
+    /// chunks' kernels each chunk of locals is summed once, after all its writers; the
+    /// last kernels' sums are handed out part by part, each part once.
     #[test]
     fn every_chunk_is_summed_once_after_its_writers() {
         let law = ContactParams::paper_cgs();
@@ -2931,11 +3031,31 @@ mod tests {
             let mut summed = vec![0; local_chunks];
             for &c in &order {
                 done[c] = true;
-                for b in d.completed_by(c) {
+                let last = d.kernels_were_last(local_chunks);
+                assert_eq!(last, done.iter().all(|&x| x));
+                let mut sums: Vec<usize> = d.completed_by(c).collect();
+                for &b in &sums {
                     summed[b] += 1;
                     for (a, w) in d.writes.iter().enumerate().take(local_chunks) {
                         assert!(!w.contains(&(b as u32)) || done[a], "{b} summed before {a}");
                     }
+                }
+                assert!(d.take_tail().is_none());
+                if last {
+                    // the last kernels' sums, handed out: every part of each, once
+                    assert!(!sums.is_empty());
+                    d.hand_out(sums.iter().copied());
+                    let mut parts = Vec::new();
+                    while let Some(t) = d.take_tail() {
+                        parts.push(t);
+                    }
+                    parts.sort_unstable();
+                    sums.sort_unstable();
+                    let want: Vec<(usize, usize)> = sums
+                        .iter()
+                        .flat_map(|&b| (0..GATHER_PARTS).map(move |k| (b, k)))
+                        .collect();
+                    assert_eq!(parts, want);
                 }
             }
             assert_eq!(summed, vec![1; local_chunks]);
