@@ -1311,7 +1311,86 @@ impl Simulation {
                 }
                 None => false,
             };
+            // the kernels of owner rows `first..last` of chunk `c` (the whole chunk or a
+            // part of it) and their statistics
+            let kernels = |c: usize, first: usize, last: usize| {
+                let (ps, pe) = (
+                    rows.pair_start[first] as usize,
+                    rows.pair_start[last] as usize,
+                );
+                // SAFETY: the chunks (and a chunk's parts) cover disjoint owner ranges; the
+                // pairs of a range's rows belong to it only, and every pair writes its own
+                // entry of `lower` (partner positions are distinct).
+                let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
+                let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
+                // the range's touching pairs in this thread's store (room for its pairs and
+                // four spare entries), which stays in the caches from pass 1 to pass 2
+                let st = TOUCHING.with(|store| {
+                    let mut store = store.borrow_mut();
+                    store.make_room(most + 4);
+                    let mut touching = store.window(pe - ps + 4);
+                    // SAFETY: as above.
+                    unsafe {
+                        pair_rows_chunk(
+                            &state,
+                            table,
+                            &rows,
+                            first,
+                            hist,
+                            live,
+                            &lower,
+                            fc,
+                            tc,
+                            &mut touching,
+                            update,
+                            dt,
+                            zeroed && c < n_local_chunks,
+                        )
+                    }
+                });
+                (st, (pe - ps) as u64)
+            };
+            // chunk c's kernels all done: the sums over lower partners of the chunks whose
+            // entries are complete now (this chunk's rows written, and every other chunk
+            // writing there done), made while those entries are still in the caches; after
+            // the loop's last kernels (whose worker would make several sums alone while
+            // the others wait), handed out in parts to whoever is free
+            let kernels_done = |c: usize| {
+                if deps.kernels_were_last(nchunks) {
+                    deps.hand_out(deps.completed_by(c));
+                    while gather_part() {}
+                } else {
+                    for b in deps.completed_by(c) {
+                        gather(chunk(b, n));
+                    }
+                }
+            };
+            // a part of the rows of the last chunk taken, if any is left
+            let kernel_part = || {
+                let Some((c, k)) = deps.split.take() else {
+                    return false;
+                };
+                let began = Instant::now();
+                let (first, last) = (bounds[c], bounds[c + 1]);
+                let at = |k: usize| first + (last - first) * k / KERNEL_PARTS;
+                let (st, pairs) = kernels(c, at(k), at(k + 1));
+                let kernel_done = Instant::now();
+                deps.split.merge(&st);
+                if deps.split.part_done() {
+                    kernels_done(c);
+                }
+                tally.slot().add(
+                    pairs,
+                    st.contacts as u64,
+                    (kernel_done - began).as_nanos() as u64,
+                    began.elapsed().as_nanos() as u64,
+                );
+                true
+            };
             let tail = || {
+                if kernel_part() {
+                    return true;
+                }
                 let began = Instant::now();
                 let did = gather_part();
                 if did {
@@ -1319,61 +1398,26 @@ impl Simulation {
                 }
                 did
             };
+            let parallel = rayon::current_num_threads() > 1;
             crate::awake::for_each_mut_tail(
                 &mut self.chunk_stats[..nchunks],
                 |c, st| {
-                    let (first, last) = (bounds[c], bounds[c + 1]);
-                    let (ps, pe) = (
-                        rows.pair_start[first] as usize,
-                        rows.pair_start[last] as usize,
-                    );
-                    let began = Instant::now();
-                    // SAFETY: the chunks cover disjoint owner ranges; the pairs of a chunk's
-                    // rows belong to that chunk only, and every pair writes its own entry of
-                    // `lower` (partner positions are distinct).
-                    let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
-                    let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
-                    // the chunk's touching pairs in this thread's store (room for its pairs and
-                    // four spare entries), which stays in the caches from pass 1 to pass 2
-                    *st = TOUCHING.with(|store| {
-                        let mut store = store.borrow_mut();
-                        store.make_room(most + 4);
-                        let mut touching = store.window(pe - ps + 4);
-                        // SAFETY: as above.
-                        unsafe {
-                            pair_rows_chunk(
-                                &state,
-                                table,
-                                &rows,
-                                first,
-                                hist,
-                                live,
-                                &lower,
-                                fc,
-                                tc,
-                                &mut touching,
-                                update,
-                                dt,
-                                zeroed && c < n_local_chunks,
-                            )
-                        }
-                    });
-                    let kernel_done = Instant::now();
-                    // the sums over lower partners of the chunks whose entries are complete
-                    // now (this chunk's rows written, and every other chunk writing there
-                    // done): made while those entries are still in the caches; after the
-                    // loop's last kernels (whose worker would make several sums alone while
-                    // the others wait), handed out in parts to whoever is free
-                    if deps.kernels_were_last(nchunks) {
-                        deps.hand_out(deps.completed_by(c));
-                        while gather_part() {}
-                    } else {
-                        for b in deps.completed_by(c) {
-                            gather(chunk(b, n));
-                        }
+                    if parallel && deps.split.started_last(nchunks) {
+                        // the last chunk taken: its rows in parts, shared with whoever is
+                        // free (the others would wait for its worker); its statistics come
+                        // from the parts' after the loop
+                        deps.split.offer(c);
+                        while kernel_part() {}
+                        return;
                     }
+                    let (first, last) = (bounds[c], bounds[c + 1]);
+                    let began = Instant::now();
+                    let (stats, pairs) = kernels(c, first, last);
+                    *st = stats;
+                    let kernel_done = Instant::now();
+                    kernels_done(c);
                     tally.slot().add(
-                        (pe - ps) as u64,
+                        pairs,
                         st.contacts as u64,
                         (kernel_done - began).as_nanos() as u64,
                         began.elapsed().as_nanos() as u64,
@@ -1381,6 +1425,9 @@ impl Simulation {
                 },
                 tail,
             );
+        }
+        if let Some((c, st)) = self.gather_deps.split.result() {
+            self.chunk_stats[c] = st;
         }
         debug_assert!(self.gather_deps.take_tail().is_none());
         let loop_ns = loop_start.elapsed().as_nanos() as u64;
@@ -2137,6 +2184,99 @@ struct GatherDeps {
     tail: Vec<std::sync::atomic::AtomicU32>,
     tail_len: std::sync::atomic::AtomicUsize,
     tail_next: std::sync::atomic::AtomicUsize,
+    /// The last chunk taken in this step's pair loop, shared in parts.
+    split: SplitChunk,
+}
+
+/// Parts of the pair loop's last chunk taken: its owner rows in [`KERNEL_PARTS`] ranges,
+/// taken by whichever worker is free, and their statistics merged.
+#[derive(Debug)]
+struct SplitChunk {
+    /// Chunks taken in this loop.
+    started: std::sync::atomic::AtomicUsize,
+    /// The chunk offered in parts, plus one (0: none yet).
+    chunk: std::sync::atomic::AtomicUsize,
+    /// The next part to take.
+    next: std::sync::atomic::AtomicUsize,
+    /// Parts done.
+    done: std::sync::atomic::AtomicUsize,
+    /// The parts' statistics, merged.
+    stats: std::sync::Mutex<StepStats>,
+}
+
+impl Default for SplitChunk {
+    fn default() -> Self {
+        SplitChunk {
+            started: Default::default(),
+            chunk: Default::default(),
+            next: Default::default(),
+            done: Default::default(),
+            stats: std::sync::Mutex::new(StepStats::none()),
+        }
+    }
+}
+
+/// Parts the pair loop's last chunk taken is shared in.
+const KERNEL_PARTS: usize = 4;
+
+impl SplitChunk {
+    /// Before a pair loop.
+    fn arm(&self) {
+        use std::sync::atomic::Ordering::Relaxed;
+        for a in [&self.started, &self.chunk, &self.next, &self.done] {
+            a.store(0, Relaxed);
+        }
+        *self.stats.lock().unwrap_or_else(|e| e.into_inner()) = StepStats::none();
+    }
+
+    /// Counts a chunk taken: whether it was the loop's last (of `nchunks`).
+    fn started_last(&self, nchunks: usize) -> bool {
+        self.started
+            .fetch_add(1, std::sync::atomic::Ordering::AcqRel)
+            + 1
+            == nchunks
+    }
+
+    /// Offers chunk `c`'s parts (its taker only, once a loop).
+    fn offer(&self, c: usize) {
+        self.chunk
+            .store(c + 1, std::sync::atomic::Ordering::Release);
+    }
+
+    /// The next part offered, if any is left: `(chunk, part)`.
+    fn take(&self) -> Option<(usize, usize)> {
+        use std::sync::atomic::Ordering::{AcqRel, Acquire};
+        let c = self.chunk.load(Acquire);
+        if c == 0 || self.next.load(Acquire) >= KERNEL_PARTS {
+            return None;
+        }
+        let k = self.next.fetch_add(1, AcqRel);
+        (k < KERNEL_PARTS).then_some((c - 1, k))
+    }
+
+    /// Adds a part's statistics.
+    fn merge(&self, st: &StepStats) {
+        let mut m = self.stats.lock().unwrap_or_else(|e| e.into_inner());
+        m.contacts += st.contacts;
+        worse_overlap(&mut m, st.max_overlap_fraction, st.max_overlap_ids);
+        m.nonfinite = min_id(m.nonfinite, st.nonfinite);
+    }
+
+    /// Counts a part done: whether it was the chunk's last (acquire-release: its caller
+    /// sees every part's writes).
+    fn part_done(&self) -> bool {
+        self.done.fetch_add(1, std::sync::atomic::Ordering::AcqRel) + 1 == KERNEL_PARTS
+    }
+
+    /// After the loop: the chunk shared in parts, if any, and its statistics.
+    fn result(&self) -> Option<(usize, StepStats)> {
+        use std::sync::atomic::Ordering::Acquire;
+        let c = self.chunk.load(Acquire);
+        (c > 0).then(|| {
+            debug_assert_eq!(self.done.load(Acquire), KERNEL_PARTS);
+            (c - 1, *self.stats.lock().unwrap_or_else(|e| e.into_inner()))
+        })
+    }
 }
 
 /// Parts of a chunk's sum over lower partners that the loop's last kernels hand out
@@ -2210,6 +2350,7 @@ impl GatherDeps {
         self.kernels_done.store(0, Relaxed);
         self.tail_len.store(0, Relaxed);
         self.tail_next.store(0, Relaxed);
+        self.split.arm();
     }
 
     /// Counts a chunk's kernels done: whether they were the loop's last (of `nchunks`).
@@ -2954,6 +3095,44 @@ mod tests {
             compared > 1000 && fast > 0 && sim.particles.n_slots() > sim.particles.n_local,
             "{compared} searches with candidates, {fast} fast skins"
         );
+    }
+
+    /// The last chunk of a pair loop in parts: nothing is offered before it is taken, each
+    /// part goes once, the last part done is told so, and the merged statistics are the
+    /// parts' (contacts summed, the worst overlap kept, the lowest non-finite id).
+    #[test]
+    fn the_last_chunk_goes_in_parts_once_each() {
+        let s = SplitChunk::default();
+        for round in 0..2 {
+            s.arm();
+            assert!((0..4).all(|_| !s.started_last(5)));
+            assert!(s.take().is_none() && s.result().is_none());
+            assert!(s.started_last(5));
+            s.offer(3);
+            let mut parts = Vec::new();
+            let mut last = Vec::new();
+            while let Some((c, k)) = s.take() {
+                assert_eq!(c, 3);
+                parts.push(k);
+                s.merge(&StepStats {
+                    max_overlap_fraction: [0.01, 0.03, 0.02, 0.03][k],
+                    max_overlap_ids: [(1, 2), (7, 9), (4, 5), (6, 8)][k],
+                    nonfinite: [None, Some(40 + round), None, Some(12)][k],
+                    contacts: 10 * k + 1,
+                });
+                last.push(s.part_done());
+            }
+            assert_eq!(parts, (0..KERNEL_PARTS).collect::<Vec<_>>());
+            assert_eq!(last, [false, false, false, true]);
+            let (c, st) = s.result().expect("a chunk was split");
+            assert_eq!(c, 3);
+            assert_eq!(st.contacts, 1 + 11 + 21 + 31);
+            assert_eq!(
+                (st.max_overlap_fraction, st.max_overlap_ids),
+                (0.03, (6, 8))
+            );
+            assert_eq!(st.nonfinite, Some(12));
+        }
     }
 
     /// The sums over lower partners made in the pair loop: every chunk that writes a
