@@ -26,6 +26,18 @@ use std::sync::{Arc, Mutex};
 thread_local! {
     /// Guards alive on this thread (a nested guard does nothing).
     static DEPTH: Cell<usize> = const { Cell::new(0) };
+    /// Whether the index this thread runs now is the last of its posted loop's last run.
+    static LAST_TAKEN: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Inside `f(i)` of a posted loop ([`for_each_index`] and its kin, with pollers running):
+/// whether `i` is the last index of the loop's last run taken (every index is taken by
+/// then; the other takers may still work through the rest of their own runs, which are
+/// short at a loop's end), so that it may share its work through the loop's tail
+/// ([`for_each_index_tail`]) with takers that find nothing left. One index of a posted
+/// loop; none in a loop that rayon runs.
+pub(crate) fn is_last_taken() -> bool {
+    LAST_TAKEN.with(|l| l.get())
 }
 
 /// While alive, the current pool's other workers poll for work instead of sleeping
@@ -107,7 +119,8 @@ impl Posted {
     /// The next run of indices from the front (`front`) or the back, if any is left: a
     /// share of what is left (`1 / (2 * threads)` of it, at least one index), so that
     /// the takers meet in few steps and end together.
-    fn take(&self, front: bool, threads: u64) -> Option<Range<usize>> {
+    /// Also whether the run is the loop's last (no index left after it).
+    fn take(&self, front: bool, threads: u64) -> Option<(Range<usize>, bool)> {
         let mut cur = self.left.load(Ordering::Acquire);
         loop {
             let (f, b) = (cur & 0xffff_ffff, cur >> 32);
@@ -124,7 +137,10 @@ impl Posted {
                 .left
                 .compare_exchange_weak(cur, new, Ordering::AcqRel, Ordering::Acquire)
             {
-                Ok(_) => return Some(r.start as usize..r.end as usize),
+                Ok(_) => {
+                    let last = (new & 0xffff_ffff) >= new >> 32;
+                    return Some((r.start as usize..r.end as usize, last));
+                }
                 Err(now) => cur = now,
             }
         }
@@ -135,17 +151,20 @@ impl Posted {
     /// for an index that will not finish, and re-raises it.
     fn work(&self, front: bool) {
         let threads = POLLERS.load(Ordering::Acquire) as u64 + 1;
-        while let Some(r) = self.take(front, threads) {
+        while let Some((r, last_run)) = self.take(front, threads) {
             let k = r.len();
+            let end = r.end;
             for i in r {
                 // SAFETY: the closure outlives the posting (the poster waits for every
                 // index to be done and every poller to leave).
                 let f = unsafe { &*self.f };
+                LAST_TAKEN.with(|l| l.set(last_run && i + 1 == end));
                 if let Err(e) = std::panic::catch_unwind(AssertUnwindSafe(|| f(i))) {
                     let mut p = self.panic.lock().unwrap_or_else(|e| e.into_inner());
                     p.get_or_insert(e);
                 }
             }
+            LAST_TAKEN.with(|l| l.set(false));
             self.done.fetch_add(k, Ordering::AcqRel);
         }
         if let Some(t) = self.tail {
@@ -450,10 +469,12 @@ mod tests {
     }
 
     /// The work a loop's last index hands out to the tail runs once, all of it before the
-    /// loop returns, on pools of one to three threads, with and without pollers.
+    /// loop returns, on pools of one to three threads, with and without pollers; one index
+    /// of a posted loop is told it was the last taken.
     #[test]
     fn the_tail_runs_what_the_last_index_hands_out() {
         use std::sync::atomic::AtomicU32;
+        let mut told_any = 0;
         for threads in 1..=3 {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -461,7 +482,13 @@ mod tests {
                 .unwrap();
             pool.install(|| {
                 for awake in [false, true] {
-                    let _k = awake.then(KeepAwake::new);
+                    let k = awake.then(KeepAwake::new);
+                    // (the pollers up before the loops, so that they are posted)
+                    if let Some((_, polling)) = k.as_ref().and_then(|k| k.pollers.as_ref()) {
+                        while polling.load(Ordering::SeqCst) < threads - 1 {
+                            std::hint::spin_loop();
+                        }
+                    }
                     for (n, m) in [(1usize, 5usize), (2, 1), (40, 64), (300, 17)] {
                         let (finished, handed, next) = (
                             AtomicUsize::new(0),
@@ -482,9 +509,13 @@ mod tests {
                             // (a lost race: the caller calls again)
                             i < handed.load(Ordering::Acquire)
                         };
+                        let last_taken = AtomicUsize::new(0);
                         for_each_index_tail(
                             n,
                             |_| {
+                                if is_last_taken() {
+                                    last_taken.fetch_add(1, Ordering::Relaxed);
+                                }
                                 if finished.fetch_add(1, Ordering::AcqRel) + 1 == n {
                                     handed.store(m, Ordering::Release);
                                 }
@@ -495,10 +526,18 @@ mod tests {
                             ran.iter().all(|c| c.load(Ordering::Relaxed) == 1),
                             "{threads} threads, n = {n}, m = {m}"
                         );
+                        // one last index when the loop was posted (with pollers, of this
+                        // pool or of another test's, and two indices or more), none when
+                        // rayon ran it (as it does while another test's loop is posted)
+                        let told = last_taken.into_inner();
+                        assert!(told <= (n > 1) as usize, "{told} told");
+                        told_any += told;
+                        assert!(!is_last_taken());
                     }
                 }
             });
         }
+        assert!(told_any > 0, "no posted loop told its last index");
     }
 
     /// A panic in a loop reaches the caller (a posted loop's once every index is done),

@@ -1353,10 +1353,11 @@ impl Simulation {
             // chunk c's kernels all done: the sums over lower partners of the chunks whose
             // entries are complete now (this chunk's rows written, and every other chunk
             // writing there done), made while those entries are still in the caches; after
-            // the loop's last kernels (whose worker would make several sums alone while
-            // the others wait), handed out in parts to whoever is free
-            let kernels_done = |c: usize| {
-                if deps.kernels_were_last(nchunks) {
+            // the last kernels of the loop's last chunk taken (`split`, whose worker would
+            // make several sums alone while the others wait), handed out in parts to
+            // whoever is free
+            let kernels_done = |c: usize, split: bool| {
+                if split {
                     deps.hand_out(deps.completed_by(c));
                     while gather_part() {}
                 } else {
@@ -1377,7 +1378,7 @@ impl Simulation {
                 let kernel_done = Instant::now();
                 deps.split.merge(&st);
                 if deps.split.part_done() {
-                    kernels_done(c);
+                    kernels_done(c, true);
                 }
                 tally.slot().add(
                     pairs,
@@ -1398,11 +1399,10 @@ impl Simulation {
                 }
                 did
             };
-            let parallel = rayon::current_num_threads() > 1;
             crate::awake::for_each_mut_tail(
                 &mut self.chunk_stats[..nchunks],
                 |c, st| {
-                    if parallel && deps.split.started_last(nchunks) {
+                    if crate::awake::is_last_taken() {
                         // the last chunk taken: its rows in parts, shared with whoever is
                         // free (the others would wait for its worker); its statistics come
                         // from the parts' after the loop
@@ -1415,7 +1415,7 @@ impl Simulation {
                     let (stats, pairs) = kernels(c, first, last);
                     *st = stats;
                     let kernel_done = Instant::now();
-                    kernels_done(c);
+                    kernels_done(c, false);
                     tally.slot().add(
                         pairs,
                         st.contacts as u64,
@@ -2176,9 +2176,7 @@ struct GatherDeps {
     writers: Vec<u32>,
     /// Per chunk of locals: the writers not done yet in this step's pair loop.
     pending: Vec<std::sync::atomic::AtomicU32>,
-    /// Chunks of owner rows whose kernels are done in this step's pair loop.
-    kernels_done: std::sync::atomic::AtomicUsize,
-    /// The sums the loop's last kernels complete, in parts (`b * GATHER_PARTS + k`: part
+    /// The sums the last chunk taken completes, in parts (`b * GATHER_PARTS + k`: part
     /// `k` of chunk `b`), taken by whichever worker is free ([`GatherDeps::take_tail`]):
     /// the first `tail_len` entries, handed out from `tail_next`.
     tail: Vec<std::sync::atomic::AtomicU32>,
@@ -2192,8 +2190,6 @@ struct GatherDeps {
 /// taken by whichever worker is free, and their statistics merged.
 #[derive(Debug)]
 struct SplitChunk {
-    /// Chunks taken in this loop.
-    started: std::sync::atomic::AtomicUsize,
     /// The chunk offered in parts, plus one (0: none yet).
     chunk: std::sync::atomic::AtomicUsize,
     /// The next part to take.
@@ -2207,7 +2203,6 @@ struct SplitChunk {
 impl Default for SplitChunk {
     fn default() -> Self {
         SplitChunk {
-            started: Default::default(),
             chunk: Default::default(),
             next: Default::default(),
             done: Default::default(),
@@ -2223,18 +2218,10 @@ impl SplitChunk {
     /// Before a pair loop.
     fn arm(&self) {
         use std::sync::atomic::Ordering::Relaxed;
-        for a in [&self.started, &self.chunk, &self.next, &self.done] {
+        for a in [&self.chunk, &self.next, &self.done] {
             a.store(0, Relaxed);
         }
         *self.stats.lock().unwrap_or_else(|e| e.into_inner()) = StepStats::none();
-    }
-
-    /// Counts a chunk taken: whether it was the loop's last (of `nchunks`).
-    fn started_last(&self, nchunks: usize) -> bool {
-        self.started
-            .fetch_add(1, std::sync::atomic::Ordering::AcqRel)
-            + 1
-            == nchunks
     }
 
     /// Offers chunk `c`'s parts (its taker only, once a loop).
@@ -2347,21 +2334,13 @@ impl GatherDeps {
         for (p, &w) in self.pending.iter().zip(&self.writers) {
             p.store(w, Relaxed);
         }
-        self.kernels_done.store(0, Relaxed);
         self.tail_len.store(0, Relaxed);
         self.tail_next.store(0, Relaxed);
         self.split.arm();
     }
 
-    /// Counts a chunk's kernels done: whether they were the loop's last (of `nchunks`).
-    fn kernels_were_last(&self, nchunks: usize) -> bool {
-        self.kernels_done
-            .fetch_add(1, std::sync::atomic::Ordering::AcqRel)
-            + 1
-            == nchunks
-    }
-
-    /// Hands out the parts of chunks `sums` (the last kernels' caller only, once a loop).
+    /// Hands out the parts of chunks `sums` (the last part of the split chunk only, once a
+    /// loop).
     fn hand_out(&self, sums: impl Iterator<Item = usize>) {
         use std::sync::atomic::Ordering::{Relaxed, Release};
         let mut k = 0;
@@ -3097,7 +3076,7 @@ mod tests {
         );
     }
 
-    /// The last chunk of a pair loop in parts: nothing is offered before it is taken, each
+    /// The last chunk of a pair loop in parts: no part before the offer, each
     /// part goes once, the last part done is told so, and the merged statistics are the
     /// parts' (contacts summed, the worst overlap kept, the lowest non-finite id).
     #[test]
@@ -3105,9 +3084,7 @@ mod tests {
         let s = SplitChunk::default();
         for round in 0..2 {
             s.arm();
-            assert!((0..4).all(|_| !s.started_last(5)));
             assert!(s.take().is_none() && s.result().is_none());
-            assert!(s.started_last(5));
             s.offer(3);
             let mut parts = Vec::new();
             let mut last = Vec::new();
@@ -3210,8 +3187,7 @@ mod tests {
             let mut summed = vec![0; local_chunks];
             for &c in &order {
                 done[c] = true;
-                let last = d.kernels_were_last(local_chunks);
-                assert_eq!(last, done.iter().all(|&x| x));
+                let last = done.iter().all(|&x| x);
                 let mut sums: Vec<usize> = d.completed_by(c).collect();
                 for &b in &sums {
                     summed[b] += 1;
