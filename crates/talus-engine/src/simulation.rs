@@ -2266,8 +2266,8 @@ impl SplitChunk {
     }
 }
 
-/// Parts of a chunk's sum over lower partners that the loop's last kernels hand out
-/// (slots of [`CHUNK`] / `GATHER_PARTS` each).
+/// Parts of a chunk's sum over lower partners that the last part of the pair loop's last
+/// chunk hands out (slots of [`CHUNK`] / `GATHER_PARTS` each).
 const GATHER_PARTS: usize = 4;
 
 impl GatherDeps {
@@ -3116,7 +3116,7 @@ mod tests {
     /// chunk's entries is among its writers (a lattice of several chunks, periodic in all
     /// three axes so that pairs tie the first chunks to the last), and in any order of the
     /// chunks' kernels each chunk of locals is summed once, after all its writers; the
-    /// last kernels' sums are handed out part by part, each part once.
+    /// sums the last chunk completes are handed out part by part, each part once.
     #[test]
     fn every_chunk_is_summed_once_after_its_writers() {
         let law = ContactParams::paper_cgs();
@@ -3197,7 +3197,7 @@ mod tests {
                 }
                 assert!(d.take_tail().is_none());
                 if last {
-                    // the last kernels' sums, handed out: every part of each, once
+                    // the last chunk's sums, handed out: every part of each, once
                     assert!(!sums.is_empty());
                     d.hand_out(sums.iter().copied());
                     let mut parts = Vec::new();
