@@ -1300,7 +1300,7 @@ impl Simulation {
                     tb,
                 );
             };
-            // a part handed out by the last kernels, if any is left
+            // a part of the sums handed out by the last chunk, if any is left
             let gather_part = || match deps.take_tail() {
                 Some((b, part)) => {
                     let r = chunk(b, n);
