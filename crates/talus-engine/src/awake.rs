@@ -422,11 +422,10 @@ mod tests {
         drop(KeepAwake::new());
     }
 
-    /// Every index of a posted loop runs once, with and without pollers, on pools of one
-    /// to three threads, for short and long loops and a loop inside a loop.
-    #[test]
-    fn every_index_runs_once() {
-        use std::sync::atomic::AtomicU32;
+    /// `f(threads, guard)` inside pools of one to three threads, without and with a
+    /// keep-awake guard (whose pollers are up before `f` runs, so that its loops are
+    /// posted unless another test's loop is).
+    fn on_pools(mut f: impl FnMut(usize, Option<&KeepAwake>) + Send) {
         for threads in 1..=3 {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -434,38 +433,53 @@ mod tests {
                 .unwrap();
             pool.install(|| {
                 for awake in [false, true] {
-                    let _k = awake.then(KeepAwake::new);
-                    for n in [0usize, 1, 2, 3, 7, 100, 5000] {
-                        for runs in [u64::MAX, 1, 3] {
-                            let seen: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
-                            for_each_index_runs(n, runs, |i| {
-                                seen[i].fetch_add(1, Ordering::Relaxed);
-                            });
-                            assert!(
-                                seen.iter().all(|c| c.load(Ordering::Relaxed) == 1),
-                                "n = {n}, runs of {runs}"
-                            );
+                    let k = awake.then(KeepAwake::new);
+                    if let Some((_, polling)) = k.as_ref().and_then(|k| k.pollers.as_ref()) {
+                        while polling.load(Ordering::SeqCst) < threads - 1 {
+                            std::hint::spin_loop();
                         }
-                        let mut items = vec![0u32; n];
-                        for_each_mut_single(&mut items, |i, x| *x += i as u32 + 1);
-                        assert!(items.iter().enumerate().all(|(i, &x)| x == i as u32 + 1));
                     }
-                    let seen: Vec<AtomicU32> = (0..300).map(|_| AtomicU32::new(0)).collect();
-                    for_each_index(30, |i| {
-                        for_each_index(10, |j| {
-                            seen[10 * i + j].fetch_add(1, Ordering::Relaxed);
-                        })
-                    });
-                    assert!(seen.iter().all(|c| c.load(Ordering::Relaxed) == 1));
-                    let mut v = vec![0usize; 1000];
-                    for_each_mut(&mut v, |i, x| *x = 2 * i);
-                    assert!(v.iter().enumerate().all(|(i, &x)| x == 2 * i));
-                    let mut out = Vec::new();
-                    map_into(77, &mut out, 0usize, |i| i * i);
-                    assert_eq!(out, (0..77).map(|i| i * i).collect::<Vec<_>>());
+                    f(threads, k.as_ref());
                 }
             });
         }
+    }
+
+    /// Every index of a posted loop runs once, with and without pollers, on pools of one
+    /// to three threads, for short and long loops and a loop inside a loop.
+    #[test]
+    fn every_index_runs_once() {
+        use std::sync::atomic::AtomicU32;
+        on_pools(|_, _| {
+            for n in [0usize, 1, 2, 3, 7, 100, 5000] {
+                for runs in [u64::MAX, 1, 3] {
+                    let seen: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+                    for_each_index_runs(n, runs, |i| {
+                        seen[i].fetch_add(1, Ordering::Relaxed);
+                    });
+                    assert!(
+                        seen.iter().all(|c| c.load(Ordering::Relaxed) == 1),
+                        "n = {n}, runs of {runs}"
+                    );
+                }
+                let mut items = vec![0u32; n];
+                for_each_mut_single(&mut items, |i, x| *x += i as u32 + 1);
+                assert!(items.iter().enumerate().all(|(i, &x)| x == i as u32 + 1));
+            }
+            let seen: Vec<AtomicU32> = (0..300).map(|_| AtomicU32::new(0)).collect();
+            for_each_index(30, |i| {
+                for_each_index(10, |j| {
+                    seen[10 * i + j].fetch_add(1, Ordering::Relaxed);
+                })
+            });
+            assert!(seen.iter().all(|c| c.load(Ordering::Relaxed) == 1));
+            let mut v = vec![0usize; 1000];
+            for_each_mut(&mut v, |i, x| *x = 2 * i);
+            assert!(v.iter().enumerate().all(|(i, &x)| x == 2 * i));
+            let mut out = Vec::new();
+            map_into(77, &mut out, 0usize, |i| i * i);
+            assert_eq!(out, (0..77).map(|i| i * i).collect::<Vec<_>>());
+        });
     }
 
     /// The work a loop's last index hands out to the tail runs once, all of it before the
@@ -475,68 +489,53 @@ mod tests {
     fn the_tail_runs_what_the_last_index_hands_out() {
         use std::sync::atomic::AtomicU32;
         let mut told_any = 0;
-        for threads in 1..=3 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
-                for awake in [false, true] {
-                    let k = awake.then(KeepAwake::new);
-                    // (the pollers up before the loops, so that they are posted)
-                    if let Some((_, polling)) = k.as_ref().and_then(|k| k.pollers.as_ref()) {
-                        while polling.load(Ordering::SeqCst) < threads - 1 {
-                            std::hint::spin_loop();
+        on_pools(|threads, _| {
+            for (n, m) in [(1usize, 5usize), (2, 1), (40, 64), (300, 17)] {
+                let (finished, handed, next) = (
+                    AtomicUsize::new(0),
+                    AtomicUsize::new(0),
+                    AtomicUsize::new(0),
+                );
+                let ran: Vec<AtomicU32> = (0..m).map(|_| AtomicU32::new(0)).collect();
+                let take = || {
+                    let i = next.load(Ordering::Relaxed);
+                    if i < handed.load(Ordering::Acquire)
+                        && next
+                            .compare_exchange(i, i + 1, Ordering::AcqRel, Ordering::Relaxed)
+                            .is_ok()
+                    {
+                        ran[i].fetch_add(1, Ordering::Relaxed);
+                        return true;
+                    }
+                    // (a lost race: the caller calls again)
+                    i < handed.load(Ordering::Acquire)
+                };
+                let last_taken = AtomicUsize::new(0);
+                for_each_index_tail(
+                    n,
+                    |_| {
+                        if is_last_taken() {
+                            last_taken.fetch_add(1, Ordering::Relaxed);
                         }
-                    }
-                    for (n, m) in [(1usize, 5usize), (2, 1), (40, 64), (300, 17)] {
-                        let (finished, handed, next) = (
-                            AtomicUsize::new(0),
-                            AtomicUsize::new(0),
-                            AtomicUsize::new(0),
-                        );
-                        let ran: Vec<AtomicU32> = (0..m).map(|_| AtomicU32::new(0)).collect();
-                        let take = || {
-                            let i = next.load(Ordering::Relaxed);
-                            if i < handed.load(Ordering::Acquire)
-                                && next
-                                    .compare_exchange(i, i + 1, Ordering::AcqRel, Ordering::Relaxed)
-                                    .is_ok()
-                            {
-                                ran[i].fetch_add(1, Ordering::Relaxed);
-                                return true;
-                            }
-                            // (a lost race: the caller calls again)
-                            i < handed.load(Ordering::Acquire)
-                        };
-                        let last_taken = AtomicUsize::new(0);
-                        for_each_index_tail(
-                            n,
-                            |_| {
-                                if is_last_taken() {
-                                    last_taken.fetch_add(1, Ordering::Relaxed);
-                                }
-                                if finished.fetch_add(1, Ordering::AcqRel) + 1 == n {
-                                    handed.store(m, Ordering::Release);
-                                }
-                            },
-                            take,
-                        );
-                        assert!(
-                            ran.iter().all(|c| c.load(Ordering::Relaxed) == 1),
-                            "{threads} threads, n = {n}, m = {m}"
-                        );
-                        // one last index when the loop was posted (with pollers, of this
-                        // pool or of another test's, and two indices or more), none when
-                        // rayon ran it (as it does while another test's loop is posted)
-                        let told = last_taken.into_inner();
-                        assert!(told <= (n > 1) as usize, "{told} told");
-                        told_any += told;
-                        assert!(!is_last_taken());
-                    }
-                }
-            });
-        }
+                        if finished.fetch_add(1, Ordering::AcqRel) + 1 == n {
+                            handed.store(m, Ordering::Release);
+                        }
+                    },
+                    take,
+                );
+                assert!(
+                    ran.iter().all(|c| c.load(Ordering::Relaxed) == 1),
+                    "{threads} threads, n = {n}, m = {m}"
+                );
+                // one last index when the loop was posted (with pollers, of this
+                // pool or of another test's, and two indices or more), none when
+                // rayon ran it (as it does while another test's loop is posted)
+                let told = last_taken.into_inner();
+                assert!(told <= (n > 1) as usize, "{told} told");
+                told_any += told;
+                assert!(!is_last_taken());
+            }
+        });
         assert!(told_any > 0, "no posted loop told its last index");
     }
 

@@ -1366,26 +1366,34 @@ impl Simulation {
                     }
                 }
             };
-            // a part of the rows of the last chunk taken, if any is left
-            let kernel_part = || {
-                let Some((c, k)) = deps.split.take() else {
-                    return false;
-                };
+            // the kernels of rows `first..last` of chunk `c`, then `then` (the sums they
+            // complete), timed into this worker's tally
+            let timed = |c: usize, first: usize, last: usize, then: &dyn Fn(&StepStats)| {
                 let began = Instant::now();
-                let (first, last) = (bounds[c], bounds[c + 1]);
-                let at = |k: usize| first + (last - first) * k / KERNEL_PARTS;
-                let (st, pairs) = kernels(c, at(k), at(k + 1));
+                let (st, pairs) = kernels(c, first, last);
                 let kernel_done = Instant::now();
-                deps.split.merge(&st);
-                if deps.split.part_done() {
-                    kernels_done(c, true);
-                }
+                then(&st);
                 tally.slot().add(
                     pairs,
                     st.contacts as u64,
                     (kernel_done - began).as_nanos() as u64,
                     began.elapsed().as_nanos() as u64,
                 );
+                st
+            };
+            // a part of the rows of the last chunk taken, if any is left
+            let kernel_part = || {
+                let Some((c, k)) = deps.split.take() else {
+                    return false;
+                };
+                let (first, last) = (bounds[c], bounds[c + 1]);
+                let at = |k: usize| first + (last - first) * k / KERNEL_PARTS;
+                timed(c, at(k), at(k + 1), &|st| {
+                    deps.split.merge(st);
+                    if deps.split.part_done() {
+                        kernels_done(c, true);
+                    }
+                });
                 true
             };
             let tail = || {
@@ -1410,18 +1418,7 @@ impl Simulation {
                         while kernel_part() {}
                         return;
                     }
-                    let (first, last) = (bounds[c], bounds[c + 1]);
-                    let began = Instant::now();
-                    let (stats, pairs) = kernels(c, first, last);
-                    *st = stats;
-                    let kernel_done = Instant::now();
-                    kernels_done(c, false);
-                    tally.slot().add(
-                        pairs,
-                        st.contacts as u64,
-                        (kernel_done - began).as_nanos() as u64,
-                        began.elapsed().as_nanos() as u64,
-                    );
+                    *st = timed(c, bounds[c], bounds[c + 1], &|_| kernels_done(c, false));
                 },
                 tail,
             );
