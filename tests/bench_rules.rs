@@ -39,6 +39,22 @@ fn field<'a>(report: &'a str, prefix: &str) -> &'a str {
         .unwrap_or_else(|| panic!("no '{prefix}' in {report}"))
 }
 
+/// The text of `line` after the first `start`, up to the next `end`.
+fn between<'a>(line: &'a str, start: &str, end: &str) -> &'a str {
+    let rest = line
+        .split_once(start)
+        .unwrap_or_else(|| panic!("no '{start}' in: {line}"))
+        .1;
+    rest.split_once(end)
+        .unwrap_or_else(|| panic!("no '{end}' after '{start}' in: {line}"))
+        .0
+}
+
+/// The whitespace-separated numbers of `s`.
+fn numbers(s: &str) -> Vec<f64> {
+    s.split_whitespace().map(|v| v.parse().unwrap()).collect()
+}
+
 fn number(s: &str) -> f64 {
     s.split(|c: char| c == ';' || c == ',' || c.is_whitespace())
         .next()
@@ -91,51 +107,20 @@ fn both_rules_give_the_same_physics() {
     let steps_s = number(field(&relative, "setup: ").split("steps: ").nth(1).unwrap());
     let loop_s = number(line);
     assert!(loop_s > 0.0 && loop_s <= steps_s, "{line}");
-    let busy: Vec<f64> = line
-        .split("busy ")
-        .nth(1)
-        .unwrap()
-        .split(';')
-        .next()
-        .unwrap()
+    let busy: Vec<f64> = between(line, "busy ", ";")
         .split_whitespace()
         .map(|b| b.strip_suffix('%').unwrap().parse().unwrap())
         .collect();
-    let ns: Vec<f64> = line
-        .split("kernels ")
-        .nth(1)
-        .unwrap()
-        .split(" ns a pair")
-        .next()
-        .unwrap()
-        .split_whitespace()
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let ns = numbers(between(line, "kernels ", " ns a pair"));
     assert!(busy.len() == 2 && ns.len() == 2, "{line}");
     assert!(busy.iter().all(|&b| b > 0.0 && b <= 100.1), "{line}");
     assert!(ns.iter().all(|&v| v > 0.0 && v.is_finite()), "{line}");
-    let together: f64 = line
-        .split("(together ")
-        .nth(1)
-        .unwrap()
-        .split(')')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let together: f64 = between(line, "(together ", ")").parse().unwrap();
     assert!(
         together >= ns[0].min(ns[1]) * 0.999 && together <= ns[0].max(ns[1]) * 1.001,
         "{line}"
     );
-    let touching: Vec<f64> = line
-        .split("); ")
-        .nth(1)
-        .unwrap()
-        .strip_suffix(" contacts a pair")
-        .unwrap()
-        .split_whitespace()
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let touching = numbers(between(line, "); ", " contacts a pair"));
     assert!(touching.len() == 2, "{line}");
     assert!(touching.iter().all(|&v| v > 0.0 && v < 1.0), "{line}");
 }
