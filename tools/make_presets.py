@@ -26,6 +26,9 @@ How the presets realise it (the paper does not say more):
   preset take the whole rate (tools/pour_capacity.sh: 3.4% short with 50, 0.0% with 1000). The side-wall
   and rest-pour sensitivity presets keep 50 attempts, as they were run (see
   docs/validation/README.md for their delivered rates).
+- The rest-pour set (`heap-reduced-57-rest` ... `-93-rest`): the four reduced rates with
+  grains placed at rest (the 92.9 g/s case at its -2 cm/s) anywhere in the pour region
+  instead of falling from its top, with 1000 attempts.
 - The base is one random layer of frozen spheres on the floor covering half of it (the
   heap benchmark snapshot's base covers 0.536).
 """
@@ -123,6 +126,9 @@ def main():
             if (scale, case) == ("reduced", "88"):
                 # side walls; and a sensitivity case: grains at rest anywhere in the region
                 variants += [("-sidewalls", True, True), ("-restpour", False, False)]
+            if scale == "reduced":
+                # the rest pour at every rate, with the 1000 attempts of the main set
+                variants += [("-rest", False, False)]
             for suffix, walls, fall in variants:
                 if scale == "reduced":
                     # with side walls the heap is steeper and its top reached the region
@@ -139,10 +145,12 @@ def main():
                 name = f"heap-{scale}-{case}{suffix}"
                 how = (f"Slit {slit_d} d long in x, mass rate {r:.4g} g/s = {rate} g/s x {ly}/1.5 (the paper's flux per unit width), v_z {vz} cm/s"
                        + (", frictional side walls at y = 0 and y = L_y" if walls else ", periodic in y")
-                       + ("" if fall else ", grains placed at rest anywhere in the pour region (not fix pour's fall from its top): a sensitivity case")
+                       + ("" if fall else ", grains placed at rest anywhere in the pour region (not fix pour's fall from its top)"
+                          + (": a sensitivity case" if suffix == "-restpour" else ", 1000 placement attempts: the rest-pour set"))
                        + ".")
-                # the sensitivity presets keep the default 50 attempts they were run with
-                attempts = "" if suffix else "\nattempts = 1000"
+                # the first sensitivity presets keep the default 50 attempts they were run
+                # with
+                attempts = "" if suffix in ("-sidewalls", "-restpour") else "\nattempts = 1000"
                 write(
                     f"examples/{name}.toml",
                     title=f"The paper's {rate} g/s case at {scale} scale (L_x = {lx*10:g} d, L_y = {ly*10:g} d)" + (" with side walls" if walls else "") + ("" if fall else ", grains poured at rest from random heights"),

@@ -2,8 +2,9 @@
 """Copies the results of the validation runs into docs/validation/ and writes the tables of
 docs/validation/README.md (between the <!-- tables --> markers).
 
-Run after tools/run_validation.sh and tools/run_sensitivity.sh:
+Run after tools/run_validation.sh, tools/run_sensitivity.sh and tools/run_restpour.sh:
     python3 tools/validation_doc.py [RUNS]          (RUNS defaults to runs/)
+A block of tables is rewritten only when all of its runs are in RUNS (the other is kept).
 """
 import csv, json, math, os, re, shutil, sys
 
@@ -18,11 +19,22 @@ CASES = [  # (run, label, paper rate g/s)
     ("heap-reduced-88-sidewalls", "88.3 g/s, side walls", 88.3),
     ("heap-reduced-88-restpour", "88.3 g/s, rest pour", 88.3),
 ]
+REST = [  # the rest-pour set (tools/run_restpour.sh)
+    ("heap-reduced-57-rest", "57.2 g/s, rest", 57.2),
+    ("heap-reduced-73-rest", "73.0 g/s, rest", 73.0),
+    ("heap-reduced-88-rest", "88.3 g/s, rest", 88.3),
+    ("heap-reduced-93-rest", "92.9 g/s, rest", 92.9),
+]
+# the table blocks of README.md: (marker, cases, compare directory of the pooled fit);
+# a block is rewritten only when every one of its runs is in RUNS
+BLOCKS = [("tables", CASES, "compare-rates"), ("rest-tables", REST, "compare-rest")]
 PER_RUN = ["summary.json", "analysis.json", "profiles.csv", "map_speed.png", "mu_I.png"]
 MAIN_FIGS = ["velocity", "log_velocity", "shear_rate", "phi", "tau_xz", "sigma_zz", "mu_I", "phi_I", "map_speed", "map_inertial", "streamlines"]
 COMPARE = {"compare-rates": ["profiles_velocity", "profiles_log_velocity", "profiles_phi", "profiles_sigma_zz", "profiles_tau_xz", "mu_I", "phi_I"],
            "compare-sidewalls": ["profiles_velocity", "mu_I", "phi_I"],
-           "compare-pour": ["profiles_velocity", "mu_I", "phi_I"]}
+           "compare-pour": ["profiles_velocity", "mu_I", "phi_I"],
+           "compare-rest": ["profiles_velocity", "profiles_phi", "mu_I", "phi_I"],
+           "compare-rest-fall": ["profiles_velocity", "mu_I", "phi_I"]}
 
 
 def engine_seconds(run):
@@ -65,14 +77,17 @@ def fmt(v, nd=3):
     return "n/a" if v is None else f"{v:.{nd}f}"
 
 
-def main():
-    os.makedirs(os.path.join(OUT, "figures"), exist_ok=True)
-    rows, summaries = [], {}
-    for run, label, rate in CASES:
+def collect(cases):
+    """The rows of the runs of `cases` found in RUNS, their files copied to OUT; None when
+    one of them is missing (its block of tables is then left as it is)."""
+    rows = []
+    for run, label, rate in cases:
         src = os.path.join(RUNS, run, "analysis")
         if not os.path.exists(os.path.join(src, "summary.json")):
             print("missing", run)
-            continue
+            return None
+    for run, label, rate in cases:
+        src = os.path.join(RUNS, run, "analysis")
         dst = os.path.join(OUT, run)
         os.makedirs(dst, exist_ok=True)
         for f in PER_RUN:
@@ -85,19 +100,13 @@ def main():
         width = scenario_width(os.path.join(RUNS, run, "scenario.toml"))
         s["_flux"] = width * profile_flux(os.path.join(src, "profiles.csv"), a["rho_p"], a["bin_thickness"])
         info = json.load(open(os.path.join(RUNS, run, "run_info.json")))
-        summaries[run] = s
         secs = engine_seconds(run)
         rows.append((run, label, rate, s, info, secs))
-    for c, figs in COMPARE.items():
-        src = os.path.join(RUNS, c)
-        if not os.path.exists(src):
-            continue
-        dst = os.path.join(OUT, c)
-        os.makedirs(dst, exist_ok=True)
-        shutil.copy(os.path.join(src, "compare.json"), dst)
-        for f in figs:
-            shutil.copy(os.path.join(src, f + ".png"), dst)
-    # tables
+    return rows
+
+
+def tables(rows, pooled_dir, rate_runs):
+    """The lines of one block of tables."""
     t = []
     t.append("| run | target inflow (g/s) | inflow / outflow (g/s) | simulated time (s) | steps | wall time of the stepping (min) |")
     t.append("| --- | --- | --- | --- | --- | --- |")
@@ -135,24 +144,49 @@ def main():
     row("mass flux through the region from the profiles / inflow (g/s)", "-",
         lambda s: f"{s['_flux']:.1f} / {s['inflow_g_per_s']:.1f}")
     row("samples", "-", lambda s: str(s["n_samples"]))
-    rates = [s for run, _, _, s, _, _ in rows if run in ("heap-reduced-57", "heap-reduced-73", "heap-reduced-88", "heap-reduced-93")]
+    rates = [s for run, _, _, s, _, _ in rows if run in rate_runs]
     if len(rates) >= 2:
         angles = [s["surface_angle_deg"] for s in rates]
         t.append("")
         t.append(f"Surface angle over the {len(rates)} flow rates: {min(angles):.2f} to {max(angles):.2f} deg "
                  f"(mean {sum(angles) / len(angles):.2f}, spread {max(angles) - min(angles):.2f} deg; paper: 21.6 deg at all four).")
-    pooled = os.path.join(OUT, "compare-rates", "compare.json")
+    pooled = os.path.join(OUT, pooled_dir, "compare.json")
     if os.path.exists(pooled):
         c = json.load(open(pooled))
         fm, fp = c["fit_mu"], c["fit_phi"]
         t.append(f"Pooled over the four rates ({c['n_points']} bins with I < 0.1): mu = {fm['mu0']:.3f} ± {fm['mu0_stderr']:.3f} "
                  f"+ ({fm['alpha']:.4f} ± {fm['alpha_stderr']:.4f}) ln I (R^2 {fm['r2']:.2f}); phi = {fp['phi0']:.3f} ± {fp['phi0_stderr']:.3f} "
                  f"- ({fp['beta']:.4f} ± {fp['beta_stderr']:.4f}) ln I (R^2 {fp['r2']:.2f}).")
+    return t
+
+
+def main():
+    os.makedirs(os.path.join(OUT, "figures"), exist_ok=True)
+    for c, figs in COMPARE.items():
+        src = os.path.join(RUNS, c)
+        if not os.path.exists(src):
+            continue
+        dst = os.path.join(OUT, c)
+        os.makedirs(dst, exist_ok=True)
+        shutil.copy(os.path.join(src, "compare.json"), dst)
+        for f in figs:
+            shutil.copy(os.path.join(src, f + ".png"), dst)
     readme = os.path.join(OUT, "README.md")
     text = open(readme).read() if os.path.exists(readme) else "<!-- tables -->\n<!-- /tables -->\n"
-    text = re.sub(r"<!-- tables -->.*<!-- /tables -->", "<!-- tables -->\n" + "\n".join(t) + "\n<!-- /tables -->", text, flags=re.S)
+    for marker, cases, pooled_dir in BLOCKS:
+        rows = collect(cases)
+        if rows is None:
+            print(f"kept the block '{marker}' of {readme} as it is")
+            continue
+        t = tables(rows, pooled_dir, [run for run, _, _ in cases[:4]])
+        block = f"<!-- {marker} -->\n" + "\n".join(t) + f"\n<!-- /{marker} -->"
+        pattern = f"<!-- {marker} -->.*<!-- /{marker} -->"
+        if re.search(pattern, text, flags=re.S):
+            text = re.sub(pattern, lambda _: block, text, flags=re.S)
+        else:
+            text += "\n" + block + "\n"
+        print("\n".join(t))
     open(readme, "w").write(text)
-    print("\n".join(t))
 
 
 if __name__ == "__main__":
