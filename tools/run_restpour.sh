@@ -21,4 +21,9 @@ for c in $CASES; do
 done
 if [ "$CASES" = "57 73 88 93" ]; then
   "$TALUS" compare "$RUNS"/heap-reduced-{57,73,88,93}-rest --out "$RUNS/compare-rest"
+  # against the fall-pour runs of tools/run_validation.sh at the lowest and highest rates
+  # (or their analyses alone, copied to $RUNS/fall/<run>/analysis/ from docs/validation/)
+  fall() { if [ -e "$RUNS/$1/analysis/summary.json" ]; then echo "$RUNS/$1"; else echo "$RUNS/fall/$1"; fi; }
+  "$TALUS" compare "$(fall heap-reduced-57)" "$RUNS/heap-reduced-57-rest" \
+    "$(fall heap-reduced-93)" "$RUNS/heap-reduced-93-rest" --out "$RUNS/compare-rest-fall"
 fi
