@@ -120,6 +120,7 @@ fn both_rules_give_the_same_physics() {
         together >= ns[0].min(ns[1]) * 0.999 && together <= ns[0].max(ns[1]) * 1.001,
         "{line}"
     );
+    assert!(line.ends_with(" contacts a pair"), "{line}");
     let touching = numbers(between(line, "); ", " contacts a pair"));
     assert!(touching.len() == 2, "{line}");
     assert!(touching.iter().all(|&v| v > 0.0 && v < 1.0), "{line}");

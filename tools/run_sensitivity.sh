@@ -8,11 +8,7 @@ cd "$(dirname "$0")/.."
 TALUS=${1:-target/release/talus}
 RUNS=${RUNS:-runs}
 name=heap-reduced-88-restpour
-flags=(); [ -e "$RUNS/$name/scenario.toml" ] && flags=(--resume)
-start=$(date +%s)
-"$TALUS" run "examples/$name.toml" --out "$RUNS/$name" --no-progress "${flags[@]}"
-echo "$name $(( $(date +%s) - start )) s $(date -Is)" >> "$RUNS/walltimes.txt"
-"$TALUS" analyze "$RUNS/$name"
+TALUS=$TALUS RUNS=$RUNS tools/run_cases.sh "$name"
 "$TALUS" compare "$RUNS"/heap-reduced-{73,88} "$RUNS/$name" --out "$RUNS/compare-pour"
 name=heap-paper-88
 flags=(); [ -e "$RUNS/$name/scenario.toml" ] && flags=(--resume)

@@ -7,16 +7,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 TALUS=${1:-target/release/talus}
 RUNS=${RUNS:-runs}
-mkdir -p "$RUNS"
-for case in 88 93 73 57 88-sidewalls; do
-  name=heap-reduced-$case
-  dir=$RUNS/$name
-  flags=()
-  [ -e "$dir/scenario.toml" ] && flags=(--resume)
-  start=$(date +%s)
-  "$TALUS" run "examples/$name.toml" --out "$dir" --no-progress "${flags[@]}"
-  echo "$name $(( $(date +%s) - start )) s $(date -Is)" >> "$RUNS/walltimes.txt"
-  "$TALUS" analyze "$dir"
-done
+TALUS=$TALUS RUNS=$RUNS tools/run_cases.sh heap-reduced-{88,93,73,57,88-sidewalls}
 "$TALUS" compare "$RUNS"/heap-reduced-{57,73,88,93} --out "$RUNS/compare-rates"
 "$TALUS" compare "$RUNS"/heap-reduced-{73,88,88-sidewalls} --out "$RUNS/compare-sidewalls"
