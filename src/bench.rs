@@ -129,9 +129,9 @@ pub struct BenchResult {
     /// Of the checks that failed, those on a particle having moved the largest
     /// displacement allowed (`talus_engine::skin_check::FAR_SKINS` skins).
     pub failed_far: u64,
-    /// Movers tested for missed contacts in all checks, and those searched for their
-    /// candidates.
-    pub movers: (u64, u64),
+    /// Movers tested for missed contacts in all checks, those searched for their
+    /// candidates, and those not tested because they were known to be apart.
+    pub movers: (u64, u64, u64),
     /// Seconds in the parts of the neighbour build (bin, rows, concat, place, incidence,
     /// ghosts).
     pub build_parts: [f64; 6],
@@ -181,7 +181,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let builds0 = sim.neighbor.builds;
     let ck = &sim.skin_check;
     let checks0 = (ck.checks, ck.kept, ck.seconds);
-    let fails0 = (ck.failed_far, ck.tested, ck.searched);
+    let fails0 = (ck.failed_far, ck.tested, ck.searched, ck.apart);
     let parts0 = sim.neighbor.build_seconds;
     sim.tally.reset();
     let t1 = Instant::now();
@@ -214,6 +214,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         movers: (
             sim.skin_check.tested - fails0.1,
             sim.skin_check.searched - fails0.2,
+            sim.skin_check.apart - fails0.3,
         ),
         build_parts: std::array::from_fn(|k| sim.neighbor.build_seconds[k] - parts0[k]),
         pairs: sim.neighbor.n_pairs(),
@@ -296,11 +297,12 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     let failed = r.checks.0 - r.checks.1;
     let _ = writeln!(
         s,
-        "failed checks: {} on a particle moved {} skins, {} on a missed contact; movers tested: {:.0} a check, searched: {:.0} a build",
+        "failed checks: {} on a particle moved {} skins, {} on a missed contact; movers tested: {:.0} a check, known apart: {:.0} a check, searched: {:.0} a build",
         r.failed_far,
         talus_engine::skin_check::FAR_SKINS,
         failed - r.failed_far,
         r.movers.0 as f64 / r.checks.0.max(1) as f64,
+        r.movers.2 as f64 / r.checks.0.max(1) as f64,
         r.movers.1 as f64 / r.builds.max(1) as f64
     );
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {

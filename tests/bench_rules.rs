@@ -97,7 +97,8 @@ fn both_rules_give_the_same_physics() {
     let movers = field(&relative, "failed checks: ");
     let tested = number(movers.split("movers tested: ").nth(1).unwrap());
     let searched = number(movers.split("searched: ").nth(1).unwrap());
-    assert!(tested > 0.0 && searched > 0.0);
+    let apart = number(movers.split("known apart: ").nth(1).unwrap());
+    assert!(tested > 0.0 && searched > 0.0 && apart > 0.0, "{movers}");
     let (a, b) = (ke(&lammps), ke(&relative));
     assert!((a - b).abs() < 1e-9 * a, "kinetic energy {a} against {b}");
     field(&relative, "state checksum: ");

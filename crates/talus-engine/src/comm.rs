@@ -26,6 +26,20 @@ pub trait Comm: Send + Sync {
             .map(|b| f64::from_le_bytes(b[..8].try_into().unwrap()))
             .fold(f64::NEG_INFINITY, f64::max)
     }
+    /// The element-wise largest of `v` over all ranks, in place.
+    fn max_f64s(&self, v: &mut [f64]) {
+        let mut bytes = Vec::with_capacity(8 * v.len());
+        for x in v.iter() {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+        let all = self.all_gather(&bytes);
+        for (k, x) in v.iter_mut().enumerate() {
+            *x = all
+                .iter()
+                .map(|b| f64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap()))
+                .fold(f64::NEG_INFINITY, f64::max);
+        }
+    }
     /// `true` when `v` holds on any rank.
     fn any(&self, v: bool) -> bool {
         self.all_gather(&[v as u8]).iter().any(|b| b[0] != 0)
@@ -76,6 +90,7 @@ impl Comm for Serial {
     fn max_f64(&self, v: f64) -> f64 {
         v
     }
+    fn max_f64s(&self, _v: &mut [f64]) {}
     fn any(&self, v: bool) -> bool {
         v
     }

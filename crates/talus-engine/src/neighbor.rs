@@ -470,17 +470,24 @@ impl NeighborList {
         }
     }
 
-    /// Whether local `i` touches one of `slots` now, by the pair kernel's test
-    /// (`|d|^2 < (R_i + R_j)^2` on the canonical separation; a NaN distance counts).
-    pub fn touches_any(&self, p: &Particles, i: usize, slots: &[u32]) -> bool {
+    /// `None` when local `i` touches one of `slots` now, by the pair kernel's test
+    /// (`|d|^2 < (R_i + R_j)^2` on the canonical separation; a NaN distance counts), else
+    /// the smallest gap `|d| - R_i - R_j` between their surfaces less
+    /// [`crate::skin_check::CLEARANCE_MARGIN`] of the radii (infinite without slots).
+    pub fn clearance(&self, p: &Particles, i: usize, slots: &[u32]) -> Option<f64> {
         let ri = p.radius[i];
-        slots.iter().any(|&j| {
+        let mut gap = f64::INFINITY;
+        for &j in slots {
             let j = j as usize;
             let d = separation(p, i, j);
             let r = ri + p.radius[j];
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            d2 < r * r || d2.is_nan()
-        })
+            if d2 < r * r || d2.is_nan() {
+                return None;
+            }
+            gap = gap.min(d2.sqrt() - r * (1.0 + crate::skin_check::CLEARANCE_MARGIN));
+        }
+        Some(gap)
     }
 
     /// Keeps the current pairs as the "previous build" from which the next build takes
@@ -1580,6 +1587,35 @@ pub fn build_periodic_ghosts(
 
 #[cfg(test)]
 mod tests {
+    /// A mover's clearance is the smallest surface gap to its slots less the margin, and
+    /// `None` once one touches or a distance is NaN (the pair kernel's test).
+    #[test]
+    fn clearance_is_the_smallest_gap_or_none_when_touching() {
+        use crate::particles::{ParticleInit, Particles};
+        let mut p = Particles::new(0);
+        for (id, x) in [0.0, 0.12, 0.3, 0.0999].into_iter().enumerate() {
+            p.push(&ParticleInit {
+                id: id as u64 + 1,
+                kind: 0,
+                radius: 0.05,
+                mass: 1.0,
+                x: [x, 0.0, 0.0],
+                v: [0.0; 3],
+                omega: [0.0; 3],
+                frozen: false,
+            });
+        }
+        let nl = super::NeighborList::default();
+        let g = nl.clearance(&p, 0, &[2, 1]).unwrap();
+        let want = 0.02 - 0.1 * crate::skin_check::CLEARANCE_MARGIN;
+        assert!((g - want).abs() < 1e-15, "{g}");
+        assert!(g < 0.02);
+        assert_eq!(nl.clearance(&p, 0, &[]), Some(f64::INFINITY));
+        assert_eq!(nl.clearance(&p, 0, &[1, 3]), None);
+        p.x[2][1] = f64::NAN;
+        assert_eq!(nl.clearance(&p, 0, &[2]), None);
+    }
+
     /// The AVX-512 rank sort orders rows of every length as the scalar sort does (ids of
     /// a row are distinct; their slots ride along).
     #[cfg(target_arch = "x86_64")]

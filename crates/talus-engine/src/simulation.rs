@@ -26,7 +26,9 @@ use crate::neighbor::{build_periodic_ghosts, chunk, NeighborList, PairForce, CHU
 use crate::pair_kernel::{pair_rows_chunk, KernelView, Rows, TouchingStore};
 use crate::particles::{ParticleInit, Particles, PermuteScratch};
 use crate::shared::SharedMut;
-use crate::skin_check::{ghost_halo, NeighborCheck, SkinCheck, FAR_SKINS, FAST_SKINS, MOVER_NORM};
+use crate::skin_check::{
+    ghost_halo, ChunkMoved, NeighborCheck, SkinCheck, FAR_SKINS, FAST_SKINS, MOVER_NORM,
+};
 use crate::timers::{Phase, ThreadTally, Timers};
 use crate::vec3::{Vec3, ZERO};
 use serde::{Deserialize, Serialize};
@@ -218,9 +220,9 @@ pub struct Simulation {
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
     /// Per chunk of locals at the last initial integration: the largest squared
-    /// displacement since the build in units of each particle's list skin squared, and
-    /// the number of movers (`skin_check`).
-    chunk_moved: Vec<(f64, u32)>,
+    /// displacement since the build in units of each particle's list skin squared, the
+    /// number of movers and the largest squared speed of the drift (`skin_check`).
+    chunk_moved: Vec<ChunkMoved>,
     /// The movers of each chunk (indices within the chunk), from the chunk's first slot.
     movers: Vec<u32>,
     /// Whether the next step's initial integration is done already (by the end of the
@@ -754,7 +756,7 @@ impl Simulation {
             self.setup();
         }
         let t0 = Instant::now();
-        let moved = if std::mem::take(&mut self.pre_integrated) {
+        let (moved, speed2) = if std::mem::take(&mut self.pre_integrated) {
             self.largest_moved()
         } else {
             self.initial_integrate()
@@ -766,11 +768,20 @@ impl Simulation {
         // one collective: the largest displacement anywhere, infinite when any process
         // must rebuild for another reason
         let mut moved = if forced { f64::INFINITY } else { moved };
+        let mut speed2 = speed2;
         if let Some(d) = &mut self.decomp {
             let c = Instant::now();
-            moved = d.comm.max_f64(moved);
+            let mut both = [moved, speed2];
+            d.comm.max_f64s(&mut both);
+            [moved, speed2] = both;
             d.comm_seconds += c.elapsed().as_secs_f64();
         }
+        // (the drift's bound for the checks: each step moves a particle by its speed
+        // times dt, the sums rounded to within ulps of coordinates twice the box's)
+        let dom = &self.config.domain;
+        let extent = (0..3).fold(0.0f64, |e, a| e.max(dom.lo[a].abs()).max(dom.hi[a].abs()));
+        self.skin_check
+            .drift_by(speed2.sqrt() * self.config.dt * (1.0 + 1e-9) + 16.0 * f64::EPSILON * extent);
         // (displacements in units of each particle's own list skin: a quarter is half of it)
         let mut want = moved > 0.25;
         let mut t1 = t1;
@@ -788,7 +799,7 @@ impl Simulation {
             let search = |i: usize, reach: f64, out: &mut Vec<u32>| {
                 nl.unlisted_near(p, i, l_max, reach, skins[i], out)
             };
-            let touches = |i: usize, slots: &[u32]| nl.touches_any(p, i, slots);
+            let clearance = |i: usize, slots: &[u32]| nl.clearance(p, i, slots);
             let chunk_moved = &self.chunk_moved[..n.div_ceil(CHUNK)];
             want = !self.skin_check.lists_hold(
                 &p.x[..n],
@@ -800,7 +811,7 @@ impl Simulation {
                 self.s_max,
                 comm,
                 &search,
-                &touches,
+                &clearance,
             );
             t1 = self.timers.lap(Phase::Neighbor, t1);
             self.take_comm_time(Phase::Neighbor);
@@ -915,17 +926,17 @@ impl Simulation {
     }
 
     /// The largest displacement since the last build over the chunks of the last initial
-    /// integration (`chunk_moved`), squared and in units of each particle's list skin.
-    fn largest_moved(&self) -> f64 {
+    /// integration (`chunk_moved`), squared and in units of each particle's list skin, and
+    /// the largest squared speed of its drift.
+    fn largest_moved(&self) -> (f64, f64) {
         let n = self.particles.n_local;
         self.chunk_moved[..n.div_ceil(CHUNK)]
             .iter()
-            .map(|m| m.0)
-            .fold(0.0, f64::max)
+            .fold((0.0, 0.0), |a, m| (a.0.max(m.norm), a.1.max(m.speed2)))
     }
 
     /// Half-kick and drift of the locals; returns [`Simulation::largest_moved`].
-    fn initial_integrate(&mut self) -> f64 {
+    fn initial_integrate(&mut self) -> (f64, f64) {
         let dt = self.config.dt;
         let n = self.particles.n_local;
         let p = &mut self.particles;
@@ -938,7 +949,7 @@ impl Simulation {
         let nchunks = n.div_ceil(CHUNK);
         crate::shared::resize_roomy(&mut self.movers, n, 0);
         let movers = SharedMut::new(&mut self.movers[..n]);
-        crate::awake::map_into(nchunks, &mut self.chunk_moved, (0.0, 0), |c| {
+        crate::awake::map_into(nchunks, &mut self.chunk_moved, ChunkMoved::default(), |c| {
             let r = chunk(c, n);
             // SAFETY: chunk c's own particles.
             let (x, v, w, m) = unsafe {
@@ -1572,7 +1583,7 @@ impl Simulation {
             stats.nonfinite = min_id(stats.nonfinite, e.stats.nonfinite);
         }
         if then {
-            crate::shared::resize_roomy(&mut self.chunk_moved, nchunks, (0.0, 0));
+            crate::shared::resize_roomy(&mut self.chunk_moved, nchunks, ChunkMoved::default());
             for (m, e) in self.chunk_moved.iter_mut().zip(&self.chunk_ends[..nchunks]) {
                 *m = e.moved;
             }
@@ -1671,9 +1682,10 @@ fn min_id(a: Option<u64>, b: Option<u64>) -> Option<u64> {
 }
 
 /// `fix nve/sphere` initial integration of one chunk; returns its largest squared
-/// displacement since the last build.
+/// displacement since the last build (over the list skin squared), its movers and the
+/// largest squared speed of the drift.
 #[inline(never)]
-fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> (f64, u32) {
+fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> ChunkMoved {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
@@ -1682,6 +1694,7 @@ fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> (f
     let (kick, frozen, f, t, xb) = (c.kick, c.frozen, c.f, c.t, c.xb);
     let (x, v, w) = (&mut *c.x, &mut *c.v, &mut *c.w);
     let mut moved: f64 = 0.0;
+    let mut speed2: f64 = 0.0;
     let mut count = 0;
     for k in 0..x.len() {
         if frozen[k] {
@@ -1692,6 +1705,7 @@ fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> (f
             v[k][a] += dtfm * f[k][a];
             x[k][a] += dt * v[k][a];
         }
+        speed2 = speed2.max(v[k][0] * v[k][0] + v[k][1] * v[k][1] + v[k][2] * v[k][2]);
         for a in 0..3 {
             w[k][a] += dtirotate * t[k][a];
         }
@@ -1700,7 +1714,11 @@ fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> (f
         moved = moved.max(d2);
         count = note_mover(movers, count, k, d2);
     }
-    (moved, count as u32)
+    ChunkMoved {
+        norm: moved,
+        movers: count as u32,
+        speed2,
+    }
 }
 
 /// `|x - x_b|^2` over the squared list skin (`inv_skin_sq` its inverse), the squares
@@ -1745,7 +1763,7 @@ fn kicks_and_drift_chunk(
     c: &mut Integrand,
     movers: &mut [u32],
     body: Option<&Body>,
-) -> (Option<u64>, (f64, u32)) {
+) -> (Option<u64>, ChunkMoved) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::use_avx2() {
         // SAFETY: the CPU has AVX2.
@@ -1776,7 +1794,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     c: &mut Integrand,
     movers: &mut [u32],
     body: Option<&Body>,
-) -> (Option<u64>, (f64, u32)) {
+) -> (Option<u64>, ChunkMoved) {
     use crate::simd::{load3, store3};
     use std::arch::x86_64::*;
     let n = c.x.len();
@@ -1798,8 +1816,10 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     let dtv = _mm256_set1_pd(dt);
     let mut bad: Option<u64> = None;
     let mut moved: f64 = 0.0;
+    let mut speed2: f64 = 0.0;
     let mut count = 0;
     let mut moved_v = _mm256_setzero_pd();
+    let mut speed_v = _mm256_setzero_pd();
     let mut k = 0;
     while k < n {
         // four particles at once where none is frozen nor (with a body) on the near list
@@ -1824,7 +1844,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
                     (true, Some(b)) => Some((b.mass.as_ptr().add(k), b.g)),
                     _ => None,
                 };
-                let (d2, bad4) = kicks_and_drift_block4::<FINAL>(dt, &block, gravity);
+                let (d2, s2, bad4) = kicks_and_drift_block4::<FINAL>(dt, &block, gravity);
                 if bad4 != 0 {
                     for l in 0..4 {
                         if bad4 >> l & 1 != 0 {
@@ -1835,6 +1855,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
                 // (`max_pd` keeps its second operand where the first is NaN, as `f64::max`
                 // keeps the number)
                 moved_v = _mm256_max_pd(d2, moved_v);
+                speed_v = _mm256_max_pd(s2, speed_v);
                 // (`note_mover`'s test in the lanes: `d2 >= MOVER_NORM` or NaN; calling it
                 // lane by lane made the pass 5-8% slower)
                 let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(
@@ -1885,6 +1906,7 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
         store3(w[k].as_mut_ptr(), w2);
         let d2 = moved_norm_avx2(x2, &xb[k], kick[k].inv_skin_sq);
         moved = moved.max(d2);
+        speed2 = speed2.max(norm2_avx2(v2));
         count = note_mover(movers, count, k, d2);
         k += 1;
     }
@@ -1893,7 +1915,36 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
     for l in lanes {
         moved = moved.max(l);
     }
-    (bad, (moved, count as u32))
+    _mm256_storeu_pd(lanes.as_mut_ptr(), speed_v);
+    for l in lanes {
+        speed2 = speed2.max(l);
+    }
+    (
+        bad,
+        ChunkMoved {
+            norm: moved,
+            movers: count as u32,
+            speed2,
+        },
+    )
+}
+
+/// `|v|^2` of the vector `v` in lanes 0..3, the squares summed in scalar order.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn norm2_avx2(v: std::arch::x86_64::__m256d) -> f64 {
+    use std::arch::x86_64::*;
+    let vv = _mm256_mul_pd(v, v);
+    let lo = _mm256_castpd256_pd128(vv);
+    let s = _mm_add_sd(
+        _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
+        _mm256_extractf128_pd::<1>(vv),
+    );
+    _mm_cvtsd_f64(s)
 }
 
 /// The first slot of the (increasing) near list `near` at or after `slot`, `usize::MAX`
@@ -1955,8 +2006,8 @@ struct Block4 {
 /// component `(4r + j) % 3` of particle `(4r + j) / 3`) and each particle's factors spread
 /// over its own lanes: lane by lane the operations of the one-particle path, so the same
 /// bits. `gravity`: the four masses and `g`, added to the forces first. Returns the four
-/// `|x - x_b|^2 / s^2` (the squares summed in scalar order) and, with `FINAL`, the
-/// particles (bits 0..4) whose state is not finite.
+/// `|x - x_b|^2 / s^2` and the four squared speeds of the drift (the squares summed in
+/// scalar order) and, with `FINAL`, the particles (bits 0..4) whose state is not finite.
 ///
 /// # Safety
 /// The CPU must have AVX2; the pointers must reach twelve doubles each.
@@ -1967,7 +2018,7 @@ unsafe fn kicks_and_drift_block4<const FINAL: bool>(
     dt: f64,
     b: &Block4,
     gravity: Option<(*const f64, Vec3)>,
-) -> (std::arch::x86_64::__m256d, u32) {
+) -> (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d, u32) {
     use std::arch::x86_64::*;
     let ld = |p: *const f64| {
         [
@@ -2044,7 +2095,9 @@ unsafe fn kicks_and_drift_block4<const FINAL: bool>(
     });
     let [sx, sy, sz] = fields3(dd);
     let d2 = _mm256_mul_pd(_mm256_add_pd(_mm256_add_pd(sx, sy), sz), inv_skin_sq);
-    (d2, bad)
+    let [vx, vy, vz] = fields3(std::array::from_fn(|r| _mm256_mul_pd(v2[r], v2[r])));
+    let s2 = _mm256_add_pd(_mm256_add_pd(vx, vy), vz);
+    (d2, s2, bad)
 }
 
 /// `fix nve/sphere` final integration of one chunk; returns the smallest id of a particle
@@ -2505,7 +2558,7 @@ struct ChunkEnd {
     stats: StepStats,
     seconds: [f64; 2],
     /// The next step's initial integration, when made here: as `chunk_moved`.
-    moved: (f64, u32),
+    moved: ChunkMoved,
 }
 
 impl Default for ChunkEnd {
@@ -2513,7 +2566,7 @@ impl Default for ChunkEnd {
         ChunkEnd {
             stats: StepStats::none(),
             seconds: [0.0; 2],
-            moved: (0.0, 0),
+            moved: ChunkMoved::default(),
         }
     }
 }
@@ -2886,7 +2939,7 @@ mod tests {
                             w: &mut w1,
                         };
                         // SAFETY: the CPU has AVX2.
-                        let (bad, (moved, count)) = unsafe {
+                        let (bad, got) = unsafe {
                             if fin {
                                 kicks_and_drift_avx2::<true>(dt, &mut c, &mut movers, body)
                             } else {
@@ -2896,6 +2949,7 @@ mod tests {
                         // the one-particle formulas
                         let (mut x2, mut v2, mut w2) = (x.clone(), v.clone(), w.clone());
                         let (mut bad2, mut moved2, mut list) = (None, 0.0f64, Vec::new());
+                        let mut speed2 = 0.0f64;
                         for k in 0..n {
                             if frozen[k] {
                                 continue;
@@ -2919,6 +2973,8 @@ mod tests {
                             let d2 =
                                 (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * kick[k].inv_skin_sq;
                             moved2 = moved2.max(d2);
+                            let s = v2[k];
+                            speed2 = speed2.max(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
                             if d2 >= MOVER_NORM || d2.is_nan() {
                                 list.push(k as u32);
                             }
@@ -2929,8 +2985,9 @@ mod tests {
                         assert_eq!(bits(&x1), bits(&x2), "x ({fin}, {with_body})");
                         assert_eq!(bits(&v1), bits(&v2), "v ({fin}, {with_body})");
                         assert_eq!(bits(&w1), bits(&w2), "w ({fin}, {with_body})");
-                        assert_eq!(&movers[..count as usize], &list[..]);
-                        assert_eq!(moved.to_bits(), moved2.to_bits());
+                        assert_eq!(&movers[..got.movers as usize], &list[..]);
+                        assert_eq!(got.norm.to_bits(), moved2.to_bits());
+                        assert_eq!(got.speed2.to_bits(), speed2.to_bits());
                         assert_eq!(bad, bad2);
                         assert!(list.len() > 8 && list.len() < 30, "{}", list.len());
                         assert_eq!(bad.is_some(), fin && array < 3, "{k} {array} {comp}");

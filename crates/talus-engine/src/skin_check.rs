@@ -22,12 +22,19 @@
 //!   collected ([`crate::neighbor::NeighborList::unlisted_near`], on the grid of the
 //!   build); at every check each mover is tested against its collected slots at the
 //!   positions now, by the pair kernel's contact test
-//!   ([`crate::neighbor::NeighborList::touches_any`]). The ghosts reach as far beyond the
+//!   ([`crate::neighbor::NeighborList::clearance`]). A mover found apart from all its
+//!   slots by a clearance `g` is not tested again until every particle may have moved
+//!   `g / 2` since (the drifts of the steps since then, bounded by the largest speed of
+//!   each step, [`SkinCheck::drift_by`]): the pair's separation changes by at most the
+//!   sum of the two displacements, so it cannot touch before. The ghosts reach as far beyond the
 //!   box's periodic faces and a process's slab ([`ghost_halo`], for the build's largest
 //!   skin), so that each process sees every particle that can touch its locals. A stream
 //!   of particles moving alike, or a heap's flowing layer sheared by less than a skin
 //!   between neighbours, then keeps its lists until a contact is actually missed, and the
 //!   grains falling onto a heap with their larger skins until they land.
+//!
+//! A mover so skipped could not have touched a slot, so the skip changes no decision:
+//! the builds, and with them the bits, are those of testing every mover at every check.
 //!
 //! Both rules hold every contact, so forces do not depend on the rule; positions are
 //! wrapped into a periodic box and particles inserted, deleted or sorted at builds only,
@@ -95,6 +102,24 @@ pub fn ghost_halo(r_max: f64, s_max: f64, check: NeighborCheck) -> f64 {
     }
 }
 
+/// What the initial integration of one chunk of locals found for the checks.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ChunkMoved {
+    /// The largest squared displacement since the build, in units of each particle's
+    /// list skin squared.
+    pub norm: f64,
+    /// The number of movers ([`MOVER_NORM`] or more, or NaN).
+    pub movers: u32,
+    /// The largest squared speed of the drift (the velocity that moved the particles this
+    /// step; NaN speeds are left out, their particles being movers with a NaN
+    /// displacement).
+    pub speed2: f64,
+}
+
+/// Relative margin on a mover's clearance (see [`SkinCheck::drift_by`]): the separations'
+/// rounding is far below it.
+pub const CLEARANCE_MARGIN: f64 = 1e-9;
+
 /// `a < b`, false when either is NaN (a NaN displacement rebuilds).
 #[inline(always)]
 fn below(a: f64, b: f64) -> bool {
@@ -121,6 +146,12 @@ pub struct SkinCheck {
     pub tested: u64,
     /// Movers searched for their unlisted candidates (a mover once per build).
     pub searched: u64,
+    /// Movers not tested at a check because they were known to be apart from their
+    /// candidates ([`SkinCheck::drift_by`]).
+    pub apart: u64,
+    /// The most any particle may have moved since the build: the sum over the steps of
+    /// their largest drift ([`SkinCheck::drift_by`]).
+    drift: f64,
     /// Seconds spent in the checks.
     pub seconds: f64,
 }
@@ -132,6 +163,9 @@ struct MoverCache {
     /// was searched).
     index: Vec<(u32, u32)>,
     slots: Vec<u32>,
+    /// Per local of the chunk, the drift ([`SkinCheck::drift_by`]) below which it stays
+    /// apart from all its candidates (0 before its first test).
+    until: Vec<f64>,
 }
 
 const NOT_YET: (u32, u32) = (u32::MAX, 0);
@@ -146,6 +180,7 @@ impl SkinCheck {
     /// Forgets the movers' candidates, at a build of `n_local` locals.
     pub fn at_build(&mut self, n_local: usize) {
         self.n_local = n_local;
+        self.drift = 0.0;
         let chunks = n_local.div_ceil(crate::neighbor::CHUNK);
         if self.caches.len() < chunks {
             self.caches.resize_with(chunks, MoverCache::default);
@@ -166,9 +201,21 @@ impl SkinCheck {
             m.slots.clear();
             m.slots.reserve(room);
             m.index.clear();
-            m.index
-                .resize(crate::neighbor::chunk(c, n_local).len(), NOT_YET);
+            let len = crate::neighbor::chunk(c, n_local).len();
+            m.index.resize(len, NOT_YET);
+            m.until.clear();
+            m.until.resize(len, 0.0);
         });
+    }
+
+    /// Counts one step's drift: `reach` bounds the displacement of every particle (of all
+    /// processes) in the step, its largest speed times the time step. A mover tested
+    /// apart from its candidates by a clearance `g` when the drift summed since the build
+    /// was `D` stays apart while the drift is below `D + g / 2` (`g` less
+    /// [`CLEARANCE_MARGIN`] of the radii, against rounding), and is not tested before.
+    pub fn drift_by(&mut self, reach: f64) {
+        // (NaN stays NaN, and then no mover is skipped)
+        self.drift += reach;
     }
 
     /// Whether the lists of the last build still hold every contact, for the locals'
@@ -181,22 +228,24 @@ impl SkinCheck {
     /// processes). A mover is searched once per build: `search(i, reach, out)` must
     /// append the slots within `R_i + R_j + reach` of local `i` at the build that its row
     /// does not hold ([`crate::neighbor::NeighborList::unlisted_near`]), and
-    /// `touches(i, slots)` tell whether `i` touches one of them now
-    /// ([`crate::neighbor::NeighborList::touches_any`]). With several processes every one
-    /// must call this; all get the same answer, the one a single process gets.
+    /// `clearance(i, slots)` be `None` when `i` touches one of them now (or a distance is
+    /// NaN), else the smallest gap between their surfaces less a margin
+    /// ([`crate::neighbor::NeighborList::clearance`]). A mover known apart is not tested
+    /// ([`SkinCheck::drift_by`]). With several processes every one must call this; all
+    /// get the same answer, the one a single process gets.
     #[allow(clippy::too_many_arguments)]
     pub fn lists_hold(
         &mut self,
         x: &[Vec3],
         x_build: &[Vec3],
         movers: &[u32],
-        chunk_moved: &[(f64, u32)],
+        chunk_moved: &[ChunkMoved],
         moved: f64,
         skins: &[f64],
         s_max: f64,
         comm: Option<&dyn Comm>,
         search: &(dyn Fn(usize, f64, &mut Vec<u32>) + Sync),
-        touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
+        clearance: &(dyn Fn(usize, &[u32]) -> Option<f64> + Sync),
     ) -> bool {
         let t0 = std::time::Instant::now();
         let far = FAR_SKINS * FAR_SKINS * MARGIN * MARGIN;
@@ -208,6 +257,7 @@ impl SkinCheck {
             let counts = MoverCounts {
                 tested: AtomicU64::new(0),
                 searched: AtomicU64::new(0),
+                apart: AtomicU64::new(0),
             };
             let chunks = x.len().div_ceil(crate::neighbor::CHUNK);
             let hold = movers_hold(
@@ -217,11 +267,13 @@ impl SkinCheck {
                 chunk_moved,
                 &mut self.caches[..chunks],
                 &counts,
+                self.drift,
                 &|i, out| search(i, candidate_reach(skins[i], s_max), out),
-                touches,
+                clearance,
             );
             self.tested += counts.tested.into_inner();
             self.searched += counts.searched.into_inner();
+            self.apart += counts.apart.into_inner();
             match comm {
                 Some(comm) => !comm.any(!hold),
                 None => hold,
@@ -239,35 +291,47 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 struct MoverCounts {
     tested: AtomicU64,
     searched: AtomicU64,
+    apart: AtomicU64,
 }
 
 /// Whether no mover touches an unlisted candidate, in parallel over the chunks that have
-/// one (the answer does not depend on which is found first).
+/// one (the answer does not depend on which is found first); `drift` is the sum of
+/// [`SkinCheck::drift_by`]'s reaches since the build.
 #[allow(clippy::too_many_arguments)]
 fn movers_hold(
     x: &[Vec3],
     x_build: &[Vec3],
     movers: &[u32],
-    chunk_moved: &[(f64, u32)],
+    chunk_moved: &[ChunkMoved],
     caches: &mut [MoverCache],
     counts: &MoverCounts,
+    drift: f64,
     search: &(dyn Fn(usize, &mut Vec<u32>) + Sync),
-    touches: &(dyn Fn(usize, &[u32]) -> bool + Sync),
+    clearance: &(dyn Fn(usize, &[u32]) -> Option<f64> + Sync),
 ) -> bool {
     let missed = AtomicBool::new(false);
     // (chunk by chunk: the movers gather where the heap is fed and flows)
     crate::awake::for_each_mut_single(caches, |c, cache| {
-        let count = chunk_moved[c].1 as usize;
+        let count = chunk_moved[c].movers as usize;
         if count == 0 || missed.load(Relaxed) {
             return;
         }
-        let (mut tested, mut searched) = (0, 0);
+        let (mut tested, mut searched, mut apart) = (0, 0, 0);
         let first = c * crate::neighbor::CHUNK;
         for &k in &movers[first..first + count] {
             let (k, i) = (k as usize, first + k as usize);
             let (xi, x0) = (x[i], x_build[i]);
             let d = [xi[0] - x0[0], xi[1] - x0[1], xi[2] - x0[2]];
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if !d2.is_finite() {
+                missed.store(true, Relaxed);
+                break;
+            }
+            // (false while the drift is NaN)
+            if drift < cache.until[k] {
+                apart += 1;
+                continue;
+            }
             tested += 1;
             if cache.index[k] == NOT_YET {
                 searched += 1;
@@ -280,13 +344,17 @@ fn movers_hold(
                 cache.index[k] = (start as u32, cache.slots.len() as u32);
             }
             let (a, b) = cache.index[k];
-            if !d2.is_finite() || touches(i, &cache.slots[a as usize..b as usize]) {
-                missed.store(true, Relaxed);
-                break;
+            match clearance(i, &cache.slots[a as usize..b as usize]) {
+                Some(gap) => cache.until[k] = drift + 0.5 * gap,
+                None => {
+                    missed.store(true, Relaxed);
+                    break;
+                }
             }
         }
         counts.tested.fetch_add(tested, Relaxed);
         counts.searched.fetch_add(searched, Relaxed);
+        counts.apart.fetch_add(apart, Relaxed);
     });
     !missed.into_inner()
 }
@@ -299,7 +367,7 @@ mod tests {
 
     /// The movers and per-chunk figures the integration would give for displacements
     /// along y of `x` from the origin (skin 0.1).
-    fn movers_of(x: &[Vec3]) -> (Vec<u32>, Vec<(f64, u32)>) {
+    fn movers_of(x: &[Vec3]) -> (Vec<u32>, Vec<ChunkMoved>) {
         let n = x.len();
         let mut movers = vec![0u32; n];
         let chunks = (0..n.div_ceil(C))
@@ -314,7 +382,11 @@ mod tests {
                         count += 1;
                     }
                 }
-                (most, count as u32)
+                ChunkMoved {
+                    norm: most,
+                    movers: count as u32,
+                    speed2: 0.0,
+                }
             })
             .collect();
         (movers, chunks)
@@ -339,9 +411,10 @@ mod tests {
             asked.lock().unwrap().push(i);
             out.push(i as u32 + 1000);
         };
-        let never = |i: usize, s: &[u32]| -> bool {
+        // (apart by nothing: tested at every check)
+        let never = |i: usize, s: &[u32]| -> Option<f64> {
             assert_eq!(s, [i as u32 + 1000]);
-            false
+            Some(0.0)
         };
         let mut ck = SkinCheck::default();
         ck.at_build(n);
@@ -354,15 +427,15 @@ mod tests {
         assert_eq!(got, movers, "searched once each");
         assert_eq!((ck.tested, ck.searched), (6, 3));
         // the one in the middle chunk touches its candidate
-        let middle = |i: usize, _: &[u32]| i == C + 1;
+        let middle = |i: usize, _: &[u32]| (i != C + 1).then_some(0.0);
         assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &middle));
         // below half a skin nobody is tested
         for &m in &movers {
             x[m][1] = 0.04;
         }
         let (list, chunks) = movers_of(&x);
-        assert!(chunks.iter().all(|c| c.1 == 0));
-        let none = |_: usize, _: &[u32]| -> bool { panic!("tested") };
+        assert!(chunks.iter().all(|c| c.movers == 0));
+        let none = |_: usize, _: &[u32]| -> Option<f64> { panic!("tested") };
         let m2 = 0.16;
         assert!(ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &none));
         // two skins: rebuild without testing
@@ -371,7 +444,7 @@ mod tests {
         // a NaN displacement fails
         x[7][0] = f64::NAN;
         let (list, chunks) = movers_of(&x);
-        assert_eq!(chunks[0].1, 1);
+        assert_eq!(chunks[0].movers, 1);
         assert!(!ck.lists_hold(&x, &xb, &list, &chunks, m2, &skins, 0.1, None, &search, &never));
         assert_eq!((ck.checks, ck.kept), (6, 3));
         // a build forgets the candidates
@@ -384,5 +457,60 @@ mod tests {
         let (list, chunks) = movers_of(&x);
         assert!(ck.lists_hold(&x, &xb, &list, &chunks, 0.36, &skins, 0.1, None, &search, &never));
         assert_eq!(asked.lock().unwrap().len(), 3);
+    }
+
+    /// A mover found apart by a clearance `g` is not tested again while the drift since
+    /// stays below `g / 2`, then is; a build or a NaN displacement ends the skip, and one
+    /// found touching fails the check.
+    #[test]
+    fn movers_apart_are_skipped_until_the_drift_covers_half_their_clearance() {
+        let n = 5;
+        let xb = vec![[0.0; 3]; n];
+        let mut x = xb.clone();
+        x[2][1] = 0.06;
+        let (list, chunks) = movers_of(&x);
+        let search = |i: usize, _: f64, out: &mut Vec<u32>| out.push(i as u32 + 1);
+        let calls = std::sync::atomic::AtomicU32::new(0);
+        let gap = |_: usize, _: &[u32]| {
+            calls.fetch_add(1, Relaxed);
+            Some(0.01)
+        };
+        let mut ck = SkinCheck::default();
+        ck.at_build(n);
+        let skins = vec![0.1; n];
+        let check =
+            |ck: &mut SkinCheck,
+             x: &[Vec3],
+             clearance: &(dyn Fn(usize, &[u32]) -> Option<f64> + Sync)| {
+                ck.lists_hold(
+                    x, &xb, &list, &chunks, 0.36, &skins, 0.1, None, &search, clearance,
+                )
+            };
+        assert!(check(&mut ck, &x, &gap));
+        assert_eq!(calls.load(Relaxed), 1);
+        // half the clearance less a little: skipped
+        ck.drift_by(0.003);
+        ck.drift_by(0.0019);
+        assert!(check(&mut ck, &x, &gap));
+        assert_eq!((calls.load(Relaxed), ck.apart, ck.tested), (1, 1, 1));
+        // half of it: tested again, and apart again from there
+        ck.drift_by(0.0001);
+        assert!(check(&mut ck, &x, &gap));
+        assert_eq!((calls.load(Relaxed), ck.apart, ck.tested), (2, 1, 2));
+        assert!(check(&mut ck, &x, &gap));
+        assert_eq!(calls.load(Relaxed), 2);
+        // a NaN displacement fails even while skipped
+        let mut bad = x.clone();
+        bad[2][0] = f64::NAN;
+        assert!(!check(&mut ck, &bad, &gap));
+        // a NaN drift skips nothing
+        ck.drift_by(f64::NAN);
+        assert!(check(&mut ck, &x, &gap));
+        assert_eq!(calls.load(Relaxed), 3);
+        // a build forgets the clearances: tested at once, and one touching fails
+        ck.at_build(n);
+        let touching = |_: usize, _: &[u32]| None;
+        assert!(!check(&mut ck, &x, &touching));
+        assert_eq!(calls.load(Relaxed), 3);
     }
 }

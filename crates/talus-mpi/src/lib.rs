@@ -133,6 +133,19 @@ impl Comm for MpiComm {
         out
     }
 
+    fn max_f64s(&self, v: &mut [f64]) {
+        let w = self.world.lock().unwrap();
+        // (a copy on the stack for the few values of a step's reduction: no allocation)
+        let mut few = [0.0f64; 8];
+        if v.len() <= few.len() {
+            few[..v.len()].copy_from_slice(v);
+            w.all_reduce_into(&few[..v.len()], v, SystemOperation::max());
+        } else {
+            let mine = v.to_vec();
+            w.all_reduce_into(&mine[..], v, SystemOperation::max());
+        }
+    }
+
     fn any(&self, v: bool) -> bool {
         let w = self.world.lock().unwrap();
         let mut out = 0u8;
