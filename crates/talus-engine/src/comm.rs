@@ -26,6 +26,20 @@ pub trait Comm: Send + Sync {
             .map(|b| f64::from_le_bytes(b[..8].try_into().unwrap()))
             .fold(f64::NEG_INFINITY, f64::max)
     }
+    /// Every rank's `mine`, all of one length, in rank order in `out` (`out.len()` is
+    /// that length times [`Comm::size`]): an all-gather into a buffer of the caller's, so
+    /// that a step's exchange of its statistics allocates nothing.
+    fn all_gather_fixed(&self, mine: &[u8], out: &mut [u8]) {
+        let all = self.all_gather(mine);
+        assert_eq!(
+            out.len(),
+            mine.len() * all.len(),
+            "all_gather_fixed: buffer length"
+        );
+        for (o, b) in out.chunks_exact_mut(mine.len().max(1)).zip(&all) {
+            o.copy_from_slice(b);
+        }
+    }
     /// The element-wise largest of `v` over all ranks, in place.
     fn max_f64s(&self, v: &mut [f64]) {
         let mut bytes = Vec::with_capacity(8 * v.len());
@@ -91,6 +105,9 @@ impl Comm for Serial {
         v
     }
     fn max_f64s(&self, _v: &mut [f64]) {}
+    fn all_gather_fixed(&self, mine: &[u8], out: &mut [u8]) {
+        out.copy_from_slice(mine);
+    }
     fn any(&self, v: bool) -> bool {
         v
     }

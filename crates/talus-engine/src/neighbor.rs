@@ -214,8 +214,9 @@ pub struct NeighborList {
     old_partner_id: Vec<u64>,
     old_history: Vec<Vec3>,
     /// Old rows of ghosts from other processes (and of their periodic images, which share
-    /// their id), by owner id.
-    old_ghost_rows: HashMap<u64, Vec<u32>>,
+    /// their id): `(owner id, old row)`, sorted (kept between builds: nothing allocated
+    /// once it has room).
+    old_ghost_rows: Vec<(u64, u32)>,
     /// Owner id of every old row.
     pub(crate) old_owner_id: Vec<u64>,
     /// Histories handed over for the next build, by owner id: `(partner id, history)`
@@ -506,12 +507,11 @@ impl NeighborList {
         self.old_owner_id.extend_from_slice(ids);
         for g in particles.n_local..rows.min(particles.n_slots()) {
             if particles.source[g] == NONE && self.old_pair_start[g + 1] > self.old_pair_start[g] {
-                self.old_ghost_rows
-                    .entry(particles.id[g])
-                    .or_default()
-                    .push(g as u32);
+                self.old_ghost_rows.push((particles.id[g], g as u32));
             }
         }
+        // (by id, and an id's rows in increasing slot, as they were pushed)
+        self.old_ghost_rows.sort_unstable();
         let rows = self.old_pair_start.len().saturating_sub(1);
         for (i, r) in particles.prev_row.iter_mut().enumerate() {
             *r = if i < rows { i as u32 } else { NONE };
@@ -1089,7 +1089,7 @@ struct OldRows<'a> {
     start: &'a [u32],
     id: &'a [u64],
     history: &'a [Vec3],
-    ghost_rows: &'a HashMap<u64, Vec<u32>>,
+    ghost_rows: &'a [(u64, u32)],
     extra: &'a HashMap<u64, Vec<(u64, Vec3)>>,
 }
 
@@ -1408,79 +1408,87 @@ unsafe fn place_rows_chunk(
         out.ghost.range(ps, pe),
         out.shift_code.range(ps, pe),
     );
-    for i in range {
-        let (rs, re) = (full_start[i] as usize - fs, full_start[i + 1] as usize - fs);
-        let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
-        let tail = re - (qe - qs);
-        // the lower-id partners' ids (the head of the row; its tail is the pairs')
-        for (d, e) in lid[rs - qs..tail - qs].iter_mut().zip(&entries[rs..tail]) {
-            *d = e.0;
-        }
-        // where this owner's histories are: its row of the previous build (a local that
-        // stayed), and for others every old row under its id (a ghost and its images) and
-        // rows handed over (migrants, restores), merged
-        let prev = if i < p.n_local { p.prev_row[i] } else { NONE };
-        let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
-            (
-                old.start[prev as usize] as usize,
-                old.start[prev as usize + 1] as usize,
-            )
-        } else {
-            (0, 0)
-        };
-        let mut merged: Vec<(u64, Vec3)> = Vec::new();
-        if qe > qs && (i >= p.n_local || prev == NONE) {
-            if let Some(rows) = old.ghost_rows.get(&p.id[i]) {
-                for &r in rows {
+    // (a scratch row for the histories of ghosts and newcomers, one a thread, kept: no
+    // allocation once it has room)
+    thread_local! {
+        static MERGED: std::cell::RefCell<Vec<(u64, Vec3)>> =
+            const { std::cell::RefCell::new(Vec::new()) };
+    }
+    MERGED.with_borrow_mut(|merged| {
+        for i in range {
+            let (rs, re) = (full_start[i] as usize - fs, full_start[i + 1] as usize - fs);
+            let (qs, qe) = (pair_start[i] as usize - ps, pair_start[i + 1] as usize - ps);
+            let tail = re - (qe - qs);
+            // the lower-id partners' ids (the head of the row; its tail is the pairs')
+            for (d, e) in lid[rs - qs..tail - qs].iter_mut().zip(&entries[rs..tail]) {
+                *d = e.0;
+            }
+            // where this owner's histories are: its row of the previous build (a local that
+            // stayed), and for others every old row under its id (a ghost and its images) and
+            // rows handed over (migrants, restores), merged
+            let prev = if i < p.n_local { p.prev_row[i] } else { NONE };
+            let (mut os, oe) = if prev != NONE && (prev as usize + 1) < old.start.len() {
+                (
+                    old.start[prev as usize] as usize,
+                    old.start[prev as usize + 1] as usize,
+                )
+            } else {
+                (0, 0)
+            };
+            merged.clear();
+            if qe > qs && (i >= p.n_local || prev == NONE) {
+                let id = p.id[i];
+                let first = old.ghost_rows.partition_point(|e| e.0 < id);
+                for &(_, r) in old.ghost_rows[first..].iter().take_while(|e| e.0 == id) {
                     let (a, b) = (
                         old.start[r as usize] as usize,
                         old.start[r as usize + 1] as usize,
                     );
                     merged.extend((a..b).map(|k| (old.id[k], old.history[k])));
                 }
+                if let Some(v) = old.extra.get(&id) {
+                    merged.extend_from_slice(v);
+                }
+                merged.sort_by_key(|e| e.0);
             }
-            if let Some(v) = old.extra.get(&p.id[i]) {
-                merged.extend_from_slice(v);
+            let extra: &[(u64, Vec3)] = merged;
+            let mut xs = 0usize;
+            for (q, k) in (qs..qe).zip(tail..re) {
+                own[q] = i as u32;
+                let (idk, slot) = entries[k];
+                par[q] = p.data_slot(slot as usize) as u32;
+                img[q] = slot;
+                pid[q] = idk;
+                while os < oe && old.id[os] < idk {
+                    os += 1;
+                }
+                while xs < extra.len() && extra[xs].0 < idk {
+                    xs += 1;
+                }
+                hist[q] = if os < oe && old.id[os] == idk {
+                    old.history[os]
+                } else if xs < extra.len() && extra[xs].0 == idk {
+                    extra[xs].1
+                } else {
+                    ZERO
+                };
+                let j = slot as usize;
+                let (radi, radj) = (p.radius[i], p.radius[j]);
+                let is_ghost = i >= p.n_local || j >= p.n_local;
+                meff[q] =
+                    crate::contact::effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]);
+                law[q] = (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32;
+                let radsum = radi + radj;
+                cut_sq[q] = radsum * radsum;
+                ghost[q] = is_ghost;
+                code[q] = if is_ghost {
+                    (SHIFT_IDS as u8) * out.slot_shift[i] + out.slot_shift[j]
+                } else {
+                    0
+                };
             }
-            merged.sort_by_key(|e| e.0);
         }
-        let extra: &[(u64, Vec3)] = &merged;
-        let mut xs = 0usize;
-        for (q, k) in (qs..qe).zip(tail..re) {
-            own[q] = i as u32;
-            let (idk, slot) = entries[k];
-            par[q] = p.data_slot(slot as usize) as u32;
-            img[q] = slot;
-            pid[q] = idk;
-            while os < oe && old.id[os] < idk {
-                os += 1;
-            }
-            while xs < extra.len() && extra[xs].0 < idk {
-                xs += 1;
-            }
-            hist[q] = if os < oe && old.id[os] == idk {
-                old.history[os]
-            } else if xs < extra.len() && extra[xs].0 == idk {
-                extra[xs].1
-            } else {
-                ZERO
-            };
-            let j = slot as usize;
-            let (radi, radj) = (p.radius[i], p.radius[j]);
-            let is_ghost = i >= p.n_local || j >= p.n_local;
-            meff[q] =
-                crate::contact::effective_mass(p.mass[i], p.mass[j], p.frozen[i], p.frozen[j]);
-            law[q] = (p.kind[i] as usize * n_types + p.kind[j] as usize) as u32;
-            let radsum = radi + radj;
-            cut_sq[q] = radsum * radsum;
-            ghost[q] = is_ghost;
-            code[q] = if is_ghost {
-                (SHIFT_IDS as u8) * out.slot_shift[i] + out.slot_shift[j]
-            } else {
-                0
-            };
-        }
-    }
+    });
 }
 
 /// How [`partner_pos_chunk`] counts the smaller ids of a row.

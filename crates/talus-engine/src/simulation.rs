@@ -219,6 +219,8 @@ pub struct Simulation {
     /// Which locals stay at a rebuild (outflow and deletions), kept between builds.
     keep: Vec<bool>,
     chunk_stats: Vec<StepStats>,
+    /// Every process's statistics of the step, gathered ([`Simulation::globalize_stats`]).
+    stats_gathered: Vec<u8>,
     /// Per chunk of locals at the last initial integration: the largest squared
     /// displacement since the build in units of each particle's list skin squared, the
     /// number of movers and the largest squared speed of the drift (`skin_check`).
@@ -323,6 +325,7 @@ impl Simulation {
             keep: Vec::new(),
             chunk_stats: Vec::new(),
             chunk_moved: Vec::new(),
+            stats_gathered: Vec::new(),
             movers: Vec::new(),
             pre_integrated: false,
             sums_zeroed: false,
@@ -865,16 +868,27 @@ impl Simulation {
     /// Makes the diagnostics of the last evaluation those of the whole simulation.
     fn globalize_stats(&mut self) {
         let d = self.decomp.as_ref().expect("decomposed");
-        let mut w = Writer::default();
-        w.f64(self.stats.max_overlap_fraction);
-        w.u64(self.stats.max_overlap_ids.0);
-        w.u64(self.stats.max_overlap_ids.1);
-        w.u64(self.stats.nonfinite.unwrap_or(u64::MAX));
-        w.u64(self.stats.contacts as u64);
-        let all = d.comm.all_gather(&w.0);
+        // (five numbers a rank, into a buffer kept between steps: nothing allocated)
+        const LEN: usize = 40;
+        let mut mine = [0u8; LEN];
+        for (k, v) in [
+            self.stats.max_overlap_fraction.to_bits(),
+            self.stats.max_overlap_ids.0,
+            self.stats.max_overlap_ids.1,
+            self.stats.nonfinite.unwrap_or(u64::MAX),
+            self.stats.contacts as u64,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            mine[8 * k..8 * k + 8].copy_from_slice(&v.to_le_bytes());
+        }
+        let all = &mut self.stats_gathered;
+        all.resize(LEN * d.comm.size(), 0);
+        d.comm.all_gather_fixed(&mine, all);
         let mut st = StepStats::none();
         let mut bad = None;
-        for b in &all {
+        for b in all.chunks_exact(LEN) {
             let mut r = Reader::new(b);
             let (frac, a, c, nf, n) = (r.f64(), r.u64(), r.u64(), r.u64(), r.u64());
             worse_overlap(&mut st, frac, (a, c));

@@ -109,7 +109,28 @@ impl Comm for MpiComm {
 
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
         let w = self.world.lock().unwrap();
+        // (the requests of a step's few peers on the stack: nothing allocated)
+        const FEW: usize = 8;
         mpi::request::scope(|scope| {
+            if sends.len() + recvs.len() <= FEW {
+                let mut reqs: [Option<_>; FEW] = std::array::from_fn(|_| None);
+                let mut n = 0;
+                for (peer, buf) in recvs.iter_mut() {
+                    reqs[n] = Some(
+                        w.process_at_rank(*peer as i32)
+                            .immediate_receive_into(scope, &mut buf[..]),
+                    );
+                    n += 1;
+                }
+                for (peer, data) in sends {
+                    reqs[n] = Some(w.process_at_rank(*peer as i32).immediate_send(scope, *data));
+                    n += 1;
+                }
+                for r in reqs.into_iter().flatten() {
+                    r.wait();
+                }
+                return;
+            }
             let mut reqs = Vec::with_capacity(sends.len() + recvs.len());
             for (peer, buf) in recvs.iter_mut() {
                 reqs.push(
@@ -144,6 +165,19 @@ impl Comm for MpiComm {
             let mine = v.to_vec();
             w.all_reduce_into(&mine[..], v, SystemOperation::max());
         }
+    }
+
+    fn all_gather_fixed(&self, mine: &[u8], out: &mut [u8]) {
+        assert_eq!(
+            out.len(),
+            mine.len() * self.size,
+            "all_gather_fixed: buffer length"
+        );
+        if mine.is_empty() {
+            return;
+        }
+        let w = self.world.lock().unwrap();
+        w.all_gather_into(mine, out);
     }
 
     fn any(&self, v: bool) -> bool {
