@@ -42,15 +42,11 @@ pub trait Comm: Send + Sync {
     }
     /// The element-wise largest of `v` over all ranks, in place.
     fn max_f64s(&self, v: &mut [f64]) {
-        let mut bytes = Vec::with_capacity(8 * v.len());
-        for x in v.iter() {
-            bytes.extend_from_slice(&x.to_le_bytes());
-        }
-        let all = self.all_gather(&bytes);
+        let all = gather_words(self, v.iter().map(|x| x.to_bits()));
         for (k, x) in v.iter_mut().enumerate() {
             *x = all
                 .iter()
-                .map(|b| f64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap()))
+                .map(|w| f64::from_bits(w[k]))
                 .fold(f64::NEG_INFINITY, f64::max);
         }
     }
@@ -60,22 +56,29 @@ pub trait Comm: Send + Sync {
     }
     /// Element-wise sum of `v` over all ranks, in place.
     fn sum_u64s(&self, v: &mut [u64]) {
-        let mut bytes = Vec::with_capacity(8 * v.len());
-        for x in v.iter() {
-            bytes.extend_from_slice(&x.to_le_bytes());
-        }
-        let all = self.all_gather(&bytes);
+        let all = gather_words(self, v.iter().copied());
         for (k, x) in v.iter_mut().enumerate() {
-            *x = all
-                .iter()
-                .map(|b| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap()))
-                .sum();
+            *x = all.iter().map(|w| w[k]).sum();
         }
     }
     /// Waits for every rank.
     fn barrier(&self) {
         let _ = self.all_gather(&[]);
     }
+}
+
+/// Every rank's `words` through [`Comm::all_gather`]: `out[r][k]` is word `k` of rank `r`
+/// (the default element-wise reductions).
+fn gather_words<C: Comm + ?Sized>(c: &C, words: impl Iterator<Item = u64>) -> Vec<Vec<u64>> {
+    let bytes: Vec<u8> = words.flat_map(|w| w.to_le_bytes()).collect();
+    c.all_gather(&bytes)
+        .iter()
+        .map(|b| {
+            b.chunks_exact(8)
+                .map(|w| u64::from_le_bytes(w.try_into().unwrap()))
+                .collect()
+        })
+        .collect()
 }
 
 /// One process.

@@ -1746,13 +1746,25 @@ fn initial_integrate_chunk(dt: f64, c: &mut Integrand, movers: &mut [u32]) -> Ch
 unsafe fn moved_norm_avx2(x: std::arch::x86_64::__m256d, xb: &Vec3, inv_skin_sq: f64) -> f64 {
     use std::arch::x86_64::*;
     let d = _mm256_sub_pd(x, crate::simd::load3(xb.as_ptr()));
-    let dd = _mm256_mul_pd(d, d);
-    let lo = _mm256_castpd256_pd128(dd);
+    norm2_avx2(d) * inv_skin_sq
+}
+
+/// `|v|^2` of the vector `v` in lanes 0..3, the squares summed in scalar order.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn norm2_avx2(v: std::arch::x86_64::__m256d) -> f64 {
+    use std::arch::x86_64::*;
+    let vv = _mm256_mul_pd(v, v);
+    let lo = _mm256_castpd256_pd128(vv);
     let s = _mm_add_sd(
         _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
-        _mm256_extractf128_pd::<1>(dd),
+        _mm256_extractf128_pd::<1>(vv),
     );
-    _mm_cvtsd_f64(s) * inv_skin_sq
+    _mm_cvtsd_f64(s)
 }
 
 /// Lists particle `k` as the chunk's next mover when its `d2` (displacement over skin,
@@ -1941,24 +1953,6 @@ unsafe fn kicks_and_drift_avx2<const FINAL: bool>(
             speed2,
         },
     )
-}
-
-/// `|v|^2` of the vector `v` in lanes 0..3, the squares summed in scalar order.
-///
-/// # Safety
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-unsafe fn norm2_avx2(v: std::arch::x86_64::__m256d) -> f64 {
-    use std::arch::x86_64::*;
-    let vv = _mm256_mul_pd(v, v);
-    let lo = _mm256_castpd256_pd128(vv);
-    let s = _mm_add_sd(
-        _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo)),
-        _mm256_extractf128_pd::<1>(vv),
-    );
-    _mm_cvtsd_f64(s)
 }
 
 /// The first slot of the (increasing) near list `near` at or after `slot`, `usize::MAX`
