@@ -152,6 +152,9 @@ pub struct SkinCheck {
     /// The most any particle may have moved since the build: the sum over the steps of
     /// their largest drift ([`SkinCheck::drift_by`]).
     drift: f64,
+    /// Test every mover at every check, none skipped as known apart (for comparisons:
+    /// the decisions are the same either way; default false).
+    pub test_every_mover: bool,
     /// Seconds spent in the checks.
     pub seconds: f64,
 }
@@ -267,7 +270,12 @@ impl SkinCheck {
                 chunk_moved,
                 &mut self.caches[..chunks],
                 &counts,
-                self.drift,
+                // (a NaN drift skips nothing)
+                if self.test_every_mover {
+                    f64::NAN
+                } else {
+                    self.drift
+                },
                 &|i, out| search(i, candidate_reach(skins[i], s_max), out),
                 clearance,
             );
