@@ -19,13 +19,6 @@ pub trait Comm: Send + Sync {
     /// Point to point: sends each `(peer, data)` and fills each `(peer, buffer)` with what
     /// that peer sent (the sizes are agreed beforehand).
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]);
-    /// The largest `v` over all ranks.
-    fn max_f64(&self, v: f64) -> f64 {
-        self.all_gather(&v.to_le_bytes())
-            .iter()
-            .map(|b| f64::from_le_bytes(b[..8].try_into().unwrap()))
-            .fold(f64::NEG_INFINITY, f64::max)
-    }
     /// Every rank's `mine`, all of one length, in rank order in `out` (`out.len()` is
     /// that length times [`Comm::size`]): an all-gather into a buffer of the caller's, so
     /// that a step's exchange of its statistics allocates nothing.
@@ -103,9 +96,6 @@ impl Comm for Serial {
             sends.is_empty() && recvs.is_empty(),
             "a single rank has no peers"
         );
-    }
-    fn max_f64(&self, v: f64) -> f64 {
-        v
     }
     fn max_f64s(&self, _v: &mut [f64]) {}
     fn all_gather_fixed(&self, mine: &[u8], out: &mut [u8]) {

@@ -329,38 +329,25 @@ impl Decomposition {
         for (k, &(_, _, count)) in self.recv.iter().enumerate() {
             self.recv_buf[k].resize(9 * count, 0.0);
         }
-        // (the peers' buffers listed on the stack, for the few peers of a slab: a step's
-        // exchange allocates nothing)
-        const FEW: usize = 4;
-        if self.send.len() <= FEW && self.recv.len() <= FEW {
-            let mut sends: [(usize, &[f64]); FEW] = [(0, &[]); FEW];
-            for (e, ((peer, _), b)) in sends.iter_mut().zip(self.send.iter().zip(&self.send_buf)) {
-                *e = (*peer, b.as_slice());
-            }
-            let mut recvs: [(usize, &mut [f64]); FEW] = std::array::from_fn(|_| (0, &mut [][..]));
-            for (e, ((peer, _, _), b)) in recvs
-                .iter_mut()
-                .zip(self.recv.iter().zip(self.recv_buf.iter_mut()))
-            {
-                *e = (*peer, b.as_mut_slice());
-            }
-            let (ns, nr) = (self.send.len(), self.recv.len());
-            self.comm.exchange_f64(&sends[..ns], &mut recvs[..nr]);
-        } else {
-            let sends: Vec<(usize, &[f64])> = self
-                .send
-                .iter()
-                .zip(&self.send_buf)
-                .map(|((peer, _), b)| (*peer, b.as_slice()))
-                .collect();
-            let mut recvs: Vec<(usize, &mut [f64])> = self
-                .recv
-                .iter()
-                .zip(self.recv_buf.iter_mut())
-                .map(|((peer, _, _), b)| (*peer, b.as_mut_slice()))
-                .collect();
-            self.comm.exchange_f64(&sends, &mut recvs);
+        // (the peers' buffers listed on the stack: a slab has two neighbours at most, and
+        // a step's exchange allocates nothing)
+        assert!(
+            self.send.len() <= 2 && self.recv.len() <= 2,
+            "a slab's neighbours"
+        );
+        let mut sends: [(usize, &[f64]); 2] = [(0, &[]); 2];
+        for (e, ((peer, _), b)) in sends.iter_mut().zip(self.send.iter().zip(&self.send_buf)) {
+            *e = (*peer, b.as_slice());
         }
+        let mut recvs: [(usize, &mut [f64]); 2] = [(0, &mut []), (0, &mut [])];
+        for (e, ((peer, _, _), b)) in recvs
+            .iter_mut()
+            .zip(self.recv.iter().zip(self.recv_buf.iter_mut()))
+        {
+            *e = (*peer, b.as_mut_slice());
+        }
+        let (ns, nr) = (self.send.len(), self.recv.len());
+        self.comm.exchange_f64(&sends[..ns], &mut recvs[..nr]);
         for (k, &(_, first, count)) in self.recv.iter().enumerate() {
             let b = &self.recv_buf[k];
             for g in 0..count {

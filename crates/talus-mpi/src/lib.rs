@@ -109,49 +109,34 @@ impl Comm for MpiComm {
 
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]) {
         let w = self.world.lock().unwrap();
-        // (the requests of a step's few peers on the stack: nothing allocated)
+        // (the requests of the few peers of a step on the stack, any beyond them in a
+        // vector: nothing allocated for a slab's two neighbours)
         const FEW: usize = 8;
         mpi::request::scope(|scope| {
-            if sends.len() + recvs.len() <= FEW {
-                let mut reqs: [Option<_>; FEW] = std::array::from_fn(|_| None);
-                let mut n = 0;
-                for (peer, buf) in recvs.iter_mut() {
-                    reqs[n] = Some(
-                        w.process_at_rank(*peer as i32)
-                            .immediate_receive_into(scope, &mut buf[..]),
-                    );
-                    n += 1;
+            let mut few: [Option<_>; FEW] = std::array::from_fn(|_| None);
+            let mut more = Vec::new();
+            let mut n = 0;
+            let mut keep = |r| {
+                if n < FEW {
+                    few[n] = Some(r);
+                } else {
+                    more.push(r);
                 }
-                for (peer, data) in sends {
-                    reqs[n] = Some(w.process_at_rank(*peer as i32).immediate_send(scope, *data));
-                    n += 1;
-                }
-                for r in reqs.into_iter().flatten() {
-                    r.wait();
-                }
-                return;
-            }
-            let mut reqs = Vec::with_capacity(sends.len() + recvs.len());
+                n += 1;
+            };
             for (peer, buf) in recvs.iter_mut() {
-                reqs.push(
+                keep(
                     w.process_at_rank(*peer as i32)
                         .immediate_receive_into(scope, &mut buf[..]),
                 );
             }
             for (peer, data) in sends {
-                reqs.push(w.process_at_rank(*peer as i32).immediate_send(scope, *data));
+                keep(w.process_at_rank(*peer as i32).immediate_send(scope, *data));
             }
-            for r in reqs {
+            for r in few.into_iter().flatten().chain(more) {
                 r.wait();
             }
         });
-    }
-
-    fn max_f64(&self, v: f64) -> f64 {
-        let w = self.world.lock().unwrap();
-        let mut out = 0.0f64;
-        w.all_reduce_into(&v, &mut out, SystemOperation::max());
-        out
     }
 
     fn max_f64s(&self, v: &mut [f64]) {
