@@ -147,6 +147,9 @@ pub struct BenchResult {
     pub steady_allocations: Option<u64>,
     /// Heap bytes in use after set-up, per particle.
     pub bytes_per_particle: Option<f64>,
+    /// Heap bytes in use after the timed steps, per particle (what set-up and the steps
+    /// added: the steady state's).
+    pub bytes_per_particle_end: Option<f64>,
     /// Each worker's busy share of the pair loops' wall time and its kernels' time a
     /// pair, over the timed steps (this process's pool).
     pub pair_threads: Vec<talus_engine::ThreadShare>,
@@ -189,6 +192,10 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
     let allocs_mid = heap.map(|h| (h.0)());
     sim.run(steps - steps / 2);
     let steady_allocations = heap.zip(allocs_mid).map(|(h, a)| (h.0)() - a);
+    // (the steps' own buffers, the check's caches of movers among them, grow past set-up's)
+    let bytes_per_particle_end = heap
+        .zip(bytes_before)
+        .map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
     let run_s = t1.elapsed().as_secs_f64();
     BenchResult {
         particles: {
@@ -222,8 +229,14 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         contacts: sim.stats.contacts,
         kinetic_energy: sim.kinetic_energy().0,
         checksum: sim.checksum(),
-        steady_allocations,
+        // (over all processes)
+        steady_allocations: steady_allocations.map(|a| {
+            let mut v = [a];
+            sim.comm().sum_u64s(&mut v);
+            v[0]
+        }),
         bytes_per_particle,
+        bytes_per_particle_end,
         pair_threads: sim.tally.shares(),
         pair_loop_s: sim.tally.loop_seconds(),
     }
@@ -307,6 +320,9 @@ pub fn report(name: &str, r: &BenchResult) -> String {
     );
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
         let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);
+    }
+    if let Some(e) = r.bytes_per_particle_end {
+        let _ = writeln!(s, "heap after the steps: {e:.0} bytes per particle");
     }
     let _ = writeln!(s, "mobile kinetic energy: {:.7}", r.kinetic_energy);
     let _ = write!(s, "state checksum: {:016x}", r.checksum);

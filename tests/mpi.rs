@@ -1,6 +1,7 @@
 //! MPI runs (built with `--features mpi`; needs `mpirun`): a small heap for a few hundred
 //! steps on 1, 2 and 3 ranks gives the same state checksum and the same output files, and
-//! a run checkpointed on 2 ranks resumes on 1 or 3 to the checksum of an uninterrupted run.
+//! a run checkpointed on 2 ranks resumes on 1 or 3 to the checksum of an uninterrupted run;
+//! the benchmark's steady steps on 2 ranks allocate nothing, builds included.
 #![cfg(feature = "mpi")]
 
 use std::path::{Path, PathBuf};
@@ -84,4 +85,17 @@ fn a_checkpoint_of_two_ranks_resumes_on_one_or_three() {
         let resumed = run(n, &d, &["--resume", "--stop-after-steps", "900"]);
         assert_eq!(whole, resumed, "2 ranks, then {n}");
     }
+}
+
+#[test]
+fn the_benchmark_on_two_ranks_allocates_nothing_in_its_steady_steps() {
+    // (its last 1000 steps hold about 28 builds, each with a migration and a ghost
+    // exchange; the count is summed over the processes)
+    let out = mpirun(2, &["bench", "heap"]);
+    let s = String::from_utf8_lossy(&out.stdout);
+    let line = s
+        .lines()
+        .find(|l| l.contains("allocations during the last 1000 steps"))
+        .unwrap_or_else(|| panic!("no allocation count in {s}"));
+    assert!(line.ends_with(": 0"), "{line}");
 }

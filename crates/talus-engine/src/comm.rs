@@ -16,6 +16,16 @@ pub trait Comm: Send + Sync {
     fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>>;
     /// `out[r]` goes to rank `r`; returns what each rank sent to this one.
     fn all_to_all(&self, out: &[Vec<u8>]) -> Vec<Vec<u8>>;
+    /// [`Comm::all_gather`] into a buffer of the caller's, kept between calls, so that the
+    /// exchanges of a neighbour build allocate nothing once it has room.
+    fn all_gather_into(&self, mine: &[u8], into: &mut Received) {
+        into.set(&self.all_gather(mine));
+    }
+    /// [`Comm::all_to_all`] into a buffer of the caller's (see
+    /// [`Comm::all_gather_into`]).
+    fn all_to_all_into(&self, out: &[Vec<u8>], into: &mut Received) {
+        into.set(&self.all_to_all(out));
+    }
     /// Point to point: sends each `(peer, data)` and fills each `(peer, buffer)` with what
     /// that peer sent (the sizes are agreed beforehand).
     fn exchange_f64(&self, sends: &[(usize, &[f64])], recvs: &mut [(usize, &mut [f64])]);
@@ -57,6 +67,39 @@ pub trait Comm: Send + Sync {
     /// Waits for every rank.
     fn barrier(&self) {
         let _ = self.all_gather(&[]);
+    }
+}
+
+/// What every rank sent, in one buffer: rank `r`'s bytes are [`Received::from`]`(r)`. Kept
+/// between exchanges, it allocates only when a message outgrows the room of earlier ones.
+#[derive(Clone, Debug, Default)]
+pub struct Received {
+    /// The messages, in rank order.
+    pub bytes: Vec<u8>,
+    /// Where each rank's message starts in `bytes`, and (last) where the last one ends.
+    pub bounds: Vec<usize>,
+}
+
+impl Received {
+    /// The bytes rank `r` sent.
+    pub fn from(&self, r: usize) -> &[u8] {
+        &self.bytes[self.bounds[r]..self.bounds[r + 1]]
+    }
+
+    /// Number of ranks heard from.
+    pub fn ranks(&self) -> usize {
+        self.bounds.len().saturating_sub(1)
+    }
+
+    /// Holds `parts` (one message a rank).
+    pub fn set(&mut self, parts: &[Vec<u8>]) {
+        self.bytes.clear();
+        self.bounds.clear();
+        self.bounds.push(0);
+        for b in parts {
+            self.bytes.extend_from_slice(b);
+            self.bounds.push(self.bytes.len());
+        }
     }
 }
 
@@ -267,6 +310,50 @@ impl Comm for ThreadComm {
             for (k, v) in buf.iter_mut().enumerate() {
                 *v = f64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap());
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What the buffered exchanges receive is what the vector ones return, rank by rank,
+    /// empty messages included, and a kept buffer holds only the last exchange.
+    #[test]
+    fn buffered_exchanges_receive_what_the_vector_ones_return() {
+        let handles: Vec<_> = ThreadComm::group(3)
+            .into_iter()
+            .map(|c| {
+                std::thread::spawn(move || {
+                    let me = c.rank();
+                    let out: Vec<Vec<u8>> = (0..3)
+                        .map(|to| vec![(10 * me + to) as u8; (me + to) % 3])
+                        .collect();
+                    let mut r = Received::default();
+                    r.set(&[vec![9; 40]]);
+                    c.all_to_all_into(&out, &mut r);
+                    let plain = c.all_to_all(&out);
+                    let mut g = Received::default();
+                    c.all_gather_into(&[me as u8; 2], &mut g);
+                    (r, plain, g)
+                })
+            })
+            .collect();
+        for (me, h) in handles.into_iter().enumerate() {
+            let (r, plain, g) = h.join().unwrap();
+            assert_eq!(r.ranks(), 3);
+            assert_eq!(g.ranks(), 3);
+            assert_eq!(plain.len(), 3);
+            for (from, sent) in plain.iter().enumerate() {
+                assert_eq!(r.from(from), &sent[..]);
+                assert_eq!(
+                    r.from(from),
+                    &vec![(10 * from + me) as u8; (from + me) % 3][..]
+                );
+                assert_eq!(g.from(from), &[from as u8; 2]);
+            }
+            assert_eq!(r.bytes.len(), plain.iter().map(Vec::len).sum::<usize>());
         }
     }
 }

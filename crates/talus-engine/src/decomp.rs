@@ -13,11 +13,13 @@
 //!   data and with the lower id as owner, so both copies of its history stay identical and
 //!   every particle's force is summed in the same order as on one process.
 
-use crate::comm::{CommRef, Reader, Writer};
+use crate::comm::{CommRef, Reader, Received, Writer};
 use crate::neighbor::NeighborList;
 use crate::particles::{ParticleInit, Particles, NONE};
 use crate::vec3::Vec3;
-use std::collections::{HashMap, HashSet};
+
+/// Room the migration's kept lists start with, in leaving particles.
+const LEAVING_ROOM: usize = 256;
 
 /// One process's share of space and its ghost plan.
 pub struct Decomposition {
@@ -35,6 +37,19 @@ pub struct Decomposition {
     recv: Vec<(usize, usize, usize)>,
     send_buf: Vec<Vec<f64>>,
     recv_buf: Vec<Vec<f64>>,
+    /// Kept between builds, so that a build's exchanges allocate nothing once they have
+    /// room: the messages to each process, what arrived, the locals leaving, their ids
+    /// (sorted), the histories they take along (`(leaving id, order found, owner id,
+    /// partner id, history)`), the locals that stay, and the balance's histogram.
+    out: Vec<Vec<u8>>,
+    pub(crate) received: Received,
+    leaving: Vec<usize>,
+    leaving_ids: Vec<u64>,
+    moving: Vec<(u64, u32, u64, u64, Vec3)>,
+    stays: Vec<bool>,
+    hist: Vec<u64>,
+    /// The message a build gathers from every process (its outflow), kept likewise.
+    pub(crate) gather_out: Writer,
     /// Seconds spent communicating.
     pub comm_seconds: f64,
 }
@@ -98,6 +113,14 @@ impl Decomposition {
             recv: Vec::new(),
             send_buf: Vec::new(),
             recv_buf: Vec::new(),
+            out: Vec::new(),
+            received: Received::default(),
+            leaving: Vec::new(),
+            leaving_ids: Vec::new(),
+            moving: Vec::new(),
+            stays: Vec::new(),
+            hist: Vec::new(),
+            gather_out: Writer::default(),
             comm_seconds: 0.0,
         }
     }
@@ -121,12 +144,20 @@ impl Decomposition {
     /// Cuts at equal particle counts from a histogram of coordinates (already summed over
     /// processes); no slab thinner than `min_width`.
     pub fn cuts_from_histogram(&self, hist: &[u64], min_width: f64) -> Vec<f64> {
+        let mut cuts = Vec::new();
+        self.fill_cuts(hist, min_width, &mut cuts);
+        cuts
+    }
+
+    /// [`Decomposition::cuts_from_histogram`] into `cuts`.
+    fn fill_cuts(&self, hist: &[u64], min_width: f64, cuts: &mut Vec<f64>) {
         let n = self.comm.size();
         let (lo, hi) = self.extent;
         let bins = hist.len();
         let w = (hi - lo) / bins as f64;
         let total: u64 = hist.iter().sum();
-        let mut cuts = vec![f64::NEG_INFINITY; n + 1];
+        cuts.clear();
+        cuts.resize(n + 1, f64::NEG_INFINITY);
         cuts[n] = f64::INFINITY;
         let mut acc = 0u64;
         let mut b = 0usize;
@@ -151,26 +182,46 @@ impl Decomposition {
                 cuts[r] = next - min_width;
             }
         }
-        cuts
     }
 
     /// Histogram (`bins` bins over the box extent) of the coordinates of `xs`.
     pub fn histogram(&self, xs: impl Iterator<Item = f64>, bins: usize) -> Vec<u64> {
+        let mut h = Vec::new();
+        self.fill_histogram(xs, bins, &mut h);
+        h
+    }
+
+    /// [`Decomposition::histogram`] into `h`.
+    fn fill_histogram(&self, xs: impl Iterator<Item = f64>, bins: usize, h: &mut Vec<u64>) {
         let (lo, hi) = self.extent;
-        let mut h = vec![0u64; bins];
+        h.clear();
+        h.resize(bins, 0);
         for c in xs {
             let b = (((c - lo) / (hi - lo)) * bins as f64).floor();
             h[(b.max(0.0) as usize).min(bins - 1)] += 1;
         }
-        h
     }
 
     /// Re-balances the cuts over the locals of every process.
     pub fn balance(&mut self, p: &Particles, min_width: f64) {
         let bins = 4096;
-        let mut h = self.histogram((0..p.n_local).map(|s| p.x[s][self.axis]), bins);
+        let (mut h, mut cuts) = (
+            std::mem::take(&mut self.hist),
+            std::mem::take(&mut self.cuts),
+        );
+        self.fill_histogram((0..p.n_local).map(|s| p.x[s][self.axis]), bins, &mut h);
         self.comm.sum_u64s(&mut h);
-        self.cuts = self.cuts_from_histogram(&h, min_width);
+        self.fill_cuts(&h, min_width, &mut cuts);
+        (self.hist, self.cuts) = (h, cuts);
+    }
+
+    /// The kept message buffers, one empty buffer a process.
+    fn clear_out(&mut self) {
+        let n = self.comm.size();
+        self.out.resize_with(n, Vec::new);
+        for b in &mut self.out {
+            b.clear();
+        }
     }
 
     /// Sends every local outside this slab to its owner, with its state and all pair
@@ -179,69 +230,91 @@ impl Decomposition {
     /// build. Ghosts must have been cleared.
     pub fn migrate(&mut self, p: &mut Particles, nl: &mut NeighborList) {
         let t0 = std::time::Instant::now();
-        let n = self.comm.size();
         let me = self.rank();
         let nw = p.n_walls;
-        let leaving: Vec<usize> = (0..p.n_local)
-            .filter(|&s| !self.mine(p.x[s][self.axis]))
-            .collect();
-        let mut out: Vec<Writer> = (0..n).map(|_| Writer::default()).collect();
+        let axis = self.axis;
+        // (room for the particles that arrive, as many as an eighth of the locals)
+        p.reserve_locals(p.n_local / 8 + 64);
+        let mut leaving = std::mem::take(&mut self.leaving);
+        leaving.clear();
+        // (the kept lists start with room for a few hundred leaving particles and their
+        // histories, so that a build with more leaving than any before rarely allocates)
+        leaving.reserve(LEAVING_ROOM);
+        leaving.extend((0..p.n_local).filter(|&s| !self.mine(p.x[s][axis])));
         let any_leaving = self.comm.any(!leaving.is_empty());
         if !any_leaving {
+            self.leaving = leaving;
             self.comm_seconds += t0.elapsed().as_secs_f64();
             return;
         }
-        // every (nonzero) history a leaving particle takes part in
-        let ids: HashSet<u64> = leaving.iter().map(|&s| p.id[s]).collect();
-        let mut entries: HashMap<u64, Vec<(u64, u64, Vec3)>> = HashMap::new();
+        self.clear_out();
+        // every (nonzero) history a leaving particle takes part in, in the order found
+        let ids = &mut self.leaving_ids;
+        ids.clear();
+        ids.reserve(LEAVING_ROOM);
+        ids.extend(leaving.iter().map(|&s| p.id[s]));
+        ids.sort_unstable();
+        let moving = &mut self.moving;
+        moving.clear();
+        moving.reserve(16 * LEAVING_ROOM);
         let old_owner_id = std::mem::take(&mut nl.old_owner_id);
-        let mut stay: Vec<(u64, u64, Vec3)> = Vec::new();
-        for (row, o) in old_owner_id.iter().enumerate() {
+        for (row, &o) in old_owner_id.iter().enumerate() {
             for (q, h) in nl.old_row(row) {
                 if h == [0.0; 3] {
                     continue;
                 }
-                if ids.contains(o) {
-                    entries.entry(*o).or_default().push((*o, q, h));
-                    // the leaving particle may stay here as a ghost that owns pairs
-                    stay.push((*o, q, h));
+                if ids.binary_search(&o).is_ok() {
+                    moving.push((o, moving.len() as u32, o, q, h));
                 }
-                if ids.contains(&q) {
-                    entries.entry(q).or_default().push((*o, q, h));
+                if ids.binary_search(&q).is_ok() {
+                    moving.push((q, moving.len() as u32, o, q, h));
                 }
             }
         }
-        for (o, q, h) in stay {
-            nl.extra_history.entry(o).or_default().push((q, h));
-        }
         nl.old_owner_id = old_owner_id;
+        // the leaving particle may stay here as a ghost that owns pairs: its rows' histories
+        for &(_, _, o, q, h) in moving.iter().filter(|e| e.0 == e.2) {
+            nl.hand_over(o, q, h);
+        }
+        // (grouped by leaving particle, each group in the order found)
+        moving.sort_unstable_by_key(|e| (e.0, e.1));
         for &s in &leaving {
-            let dest = self.owner_of(p.x[s][self.axis]);
-            let w = &mut out[dest];
-            put_particle(w, &p.get(s));
+            let dest = self.owner_of(p.x[s][axis]);
+            let mut w = Writer(std::mem::take(&mut self.out[dest]));
+            put_particle(&mut w, &p.get(s));
             w.vec3(p.force[s]);
             w.vec3(p.torque[s]);
             w.vec3(p.x_at_build[s]);
             for k in 0..nw {
                 w.vec3(p.wall_history[s * nw + k]);
             }
-            let es = entries.remove(&p.id[s]).unwrap_or_default();
-            w.u32(es.len() as u32);
-            for (o, q, h) in es {
+            let id = p.id[s];
+            let first = self.moving.partition_point(|e| e.0 < id);
+            let es = &self.moving[first..];
+            let count = es.iter().take_while(|e| e.0 == id).count();
+            w.u32(count as u32);
+            for &(_, _, o, q, h) in &es[..count] {
                 w.u64(o);
                 w.u64(q);
                 w.vec3(h);
             }
+            self.out[dest] = w.0;
         }
-        let gone: HashSet<usize> = leaving.iter().copied().collect();
-        p.retain(|s| !gone.contains(&s));
-        let bytes: Vec<Vec<u8>> = out.into_iter().map(|w| w.0).collect();
-        let incoming = self.comm.all_to_all(&bytes);
-        for (src, msg) in incoming.iter().enumerate() {
+        self.stays.clear();
+        self.stays.resize(p.n_local, true);
+        for &s in &leaving {
+            self.stays[s] = false;
+        }
+        let stays = &self.stays;
+        p.retain(|s| stays[s]);
+        self.leaving = leaving;
+        self.comm.all_to_all_into(&self.out, &mut self.received);
+        let received = &self.received;
+        for src in 0..received.ranks() {
             if src == me {
                 continue;
             }
-            let mut r = Reader::new(msg);
+            let mut r = Reader::new(received.from(src));
             while !r.done() {
                 let q = get_particle(&mut r);
                 let slot = p.push(&q);
@@ -253,13 +326,9 @@ impl Decomposition {
                 }
                 for _ in 0..r.u32() {
                     let (o, q2, h) = (r.u64(), r.u64(), r.vec3());
-                    nl.extra_history.entry(o).or_default().push((q2, h));
+                    nl.hand_over(o, q2, h);
                 }
             }
-        }
-        for v in nl.extra_history.values_mut() {
-            v.sort_by_key(|e| e.0);
-            v.dedup_by_key(|e| e.0);
         }
         self.comm_seconds += t0.elapsed().as_secs_f64();
     }
@@ -271,37 +340,44 @@ impl Decomposition {
         let n = self.comm.size();
         let me = self.rank();
         let a = self.axis;
-        self.send.clear();
-        let mut out: Vec<Writer> = (0..n).map(|_| Writer::default()).collect();
-        if me > 0 {
-            let cut = self.cuts[me];
-            let slots: Vec<u32> = (0..p.n_local as u32)
-                .filter(|&s| p.x[s as usize][a] < cut + halo)
-                .collect();
-            for &s in &slots {
-                put_particle(&mut out[me - 1], &p.get(s as usize));
+        self.clear_out();
+        // (the plan's lists kept: a slab's neighbours are the same at every build)
+        let mut k = 0;
+        let peers = [
+            (me > 0).then(|| (me - 1, self.cuts[me] + halo, true)),
+            (me + 1 < n).then(|| (me + 1, self.cuts[me + 1] - halo, false)),
+        ];
+        for (peer, bound, below) in peers.into_iter().flatten() {
+            if self.send.len() == k {
+                self.send.push((peer, Vec::new()));
             }
-            self.send.push((me - 1, slots));
-        }
-        if me + 1 < n {
-            let cut = self.cuts[me + 1];
-            let slots: Vec<u32> = (0..p.n_local as u32)
-                .filter(|&s| p.x[s as usize][a] >= cut - halo)
-                .collect();
-            for &s in &slots {
-                put_particle(&mut out[me + 1], &p.get(s as usize));
+            let (to, slots) = &mut self.send[k];
+            *to = peer;
+            slots.clear();
+            slots.extend((0..p.n_local as u32).filter(|&s| {
+                let c = p.x[s as usize][a];
+                if below {
+                    c < bound
+                } else {
+                    c >= bound
+                }
+            }));
+            let mut w = Writer(std::mem::take(&mut self.out[peer]));
+            for &s in slots.iter() {
+                put_particle(&mut w, &p.get(s as usize));
             }
-            self.send.push((me + 1, slots));
+            self.out[peer] = w.0;
+            k += 1;
         }
-        let bytes: Vec<Vec<u8>> = out.into_iter().map(|w| w.0).collect();
-        let incoming = self.comm.all_to_all(&bytes);
+        self.send.truncate(k);
+        self.comm.all_to_all_into(&self.out, &mut self.received);
         self.recv.clear();
-        for (src, msg) in incoming.iter().enumerate() {
+        for src in 0..self.received.ranks() {
             if src == me || (src + 1 != me && src != me + 1) {
                 continue;
             }
             let first = p.n_slots();
-            let mut r = Reader::new(msg);
+            let mut r = Reader::new(self.received.from(src));
             while !r.done() {
                 p.push_remote_ghost(&get_particle(&mut r));
             }

@@ -29,7 +29,7 @@ pub mod vec3;
 pub mod wall;
 
 pub use awake::KeepAwake;
-pub use comm::{Comm, CommRef, Serial, ThreadComm};
+pub use comm::{Comm, CommRef, Received, Serial, ThreadComm};
 pub use contact::{ContactModel, ContactParams};
 pub use decomp::Decomposition;
 pub use domain::{Domain, OutflowRegion};

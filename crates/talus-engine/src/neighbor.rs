@@ -30,7 +30,6 @@ use crate::shared::{
     cell_index, count_in_parts, reserve_roomy, reserve_touched, resize_roomy, SharedMut,
 };
 use crate::vec3::{Vec3, ZERO};
-use std::collections::HashMap;
 
 /// Particles per parallel chunk. Fixed, so that chunking never depends on thread count.
 pub const CHUNK: usize = 512;
@@ -219,10 +218,12 @@ pub struct NeighborList {
     old_ghost_rows: Vec<(u64, u32)>,
     /// Owner id of every old row.
     pub(crate) old_owner_id: Vec<u64>,
-    /// Histories handed over for the next build, by owner id: `(partner id, history)`
-    /// sorted by partner (particles that migrated here, rows of particles that left,
-    /// checkpoint rows of owners on other processes).
-    pub extra_history: HashMap<u64, Vec<(u64, Vec3)>>,
+    /// Histories handed over for the next build ([`NeighborList::hand_over`]):
+    /// `(owner id, partner id, order handed over, history)` (particles that migrated here,
+    /// rows of particles that left, checkpoint rows of owners on other processes); sorted
+    /// by owner and partner, the first handed over of a pair kept, at the build. One flat
+    /// list kept between builds: nothing allocated once it has room.
+    pub(crate) extra_history: Vec<(u64, u64, u32, Vec3)>,
     /// Number of builds so far.
     pub builds: u64,
     /// Builds made by this list, counted up only (what was made from the lists of one
@@ -518,6 +519,26 @@ impl NeighborList {
         }
     }
 
+    /// Hands the history `h` of the pair of `owner` and `partner` (ids) over to the next
+    /// build, for an owner whose row there has no old row to come from (see
+    /// `extra_history`).
+    pub fn hand_over(&mut self, owner: u64, partner: u64, h: Vec3) {
+        let order = self.extra_history.len() as u32;
+        self.extra_history.push((owner, partner, order, h));
+    }
+
+    /// Sorts the handed-over histories by owner and partner, keeping the first handed over
+    /// of each pair (in place: nothing allocated).
+    fn settle_handed(&mut self) {
+        let e = &mut self.extra_history;
+        e.sort_unstable_by_key(|e| (e.0, e.1, e.2));
+        e.dedup_by_key(|e| (e.0, e.1));
+        // (numbered again, so that a pair handed over after this still comes after them)
+        for (k, e) in e.iter_mut().enumerate() {
+            e.2 = k as u32;
+        }
+    }
+
     /// `(partner id, history)` of old row `row`.
     pub(crate) fn old_row(&self, row: usize) -> impl Iterator<Item = (u64, Vec3)> + '_ {
         let (s, e) = if row + 1 < self.old_pair_start.len() {
@@ -730,6 +751,7 @@ impl NeighborList {
             clock = now;
         };
         let mut times = self.build_seconds;
+        self.settle_handed();
         self.bin(p, list_radius, cutoff);
         lap(0, &mut times);
         // rows for every slot (see full_rows_chunk for who owns what)
@@ -1090,7 +1112,7 @@ struct OldRows<'a> {
     id: &'a [u64],
     history: &'a [Vec3],
     ghost_rows: &'a [(u64, u32)],
-    extra: &'a HashMap<u64, Vec<(u64, Vec3)>>,
+    extra: &'a [(u64, u64, u32, Vec3)],
 }
 
 struct Lists<'a> {
@@ -1446,9 +1468,13 @@ unsafe fn place_rows_chunk(
                     );
                     merged.extend((a..b).map(|k| (old.id[k], old.history[k])));
                 }
-                if let Some(v) = old.extra.get(&id) {
-                    merged.extend_from_slice(v);
-                }
+                let first = old.extra.partition_point(|e| e.0 < id);
+                merged.extend(
+                    old.extra[first..]
+                        .iter()
+                        .take_while(|e| e.0 == id)
+                        .map(|e| (e.1, e.3)),
+                );
                 merged.sort_by_key(|e| e.0);
             }
             let extra: &[(u64, Vec3)] = merged;
@@ -1595,6 +1621,56 @@ pub fn build_periodic_ghosts(
 
 #[cfg(test)]
 mod tests {
+    /// Histories handed over are found by owner at the build, sorted by partner, and of a
+    /// pair handed over twice (a migrant's rows from two processes, a restore and a
+    /// migration) the first is kept, whatever order the owners came in.
+    #[test]
+    fn handed_over_histories_keep_the_first_of_a_pair_sorted_by_owner_and_partner() {
+        let mut nl = super::NeighborList::new(0.01);
+        nl.hand_over(7, 9, [1.0, 0.0, 0.0]);
+        nl.hand_over(3, 5, [2.0, 0.0, 0.0]);
+        nl.hand_over(7, 4, [3.0, 0.0, 0.0]);
+        nl.hand_over(7, 9, [4.0, 0.0, 0.0]);
+        nl.hand_over(3, 5, [5.0, 0.0, 0.0]);
+        nl.settle_handed();
+        let got: Vec<(u64, u64, f64)> = nl
+            .extra_history
+            .iter()
+            .map(|e| (e.0, e.1, e.3[0]))
+            .collect();
+        assert_eq!(got, [(3, 5, 2.0), (7, 4, 3.0), (7, 9, 1.0)]);
+        // settled again (a build after a restore that handed nothing more): unchanged;
+        // one handed over after the settling comes after the kept ones
+        nl.settle_handed();
+        assert_eq!(nl.extra_history.len(), 3);
+        assert_eq!(nl.extra_history[2].3[0], 1.0);
+        let mut nl = super::NeighborList::new(0.01);
+        for h in [1.0, 2.0, 3.0] {
+            nl.hand_over(1, 2, [h, 0.0, 0.0]);
+        }
+        nl.hand_over(4, 5, [4.0, 0.0, 0.0]);
+        nl.settle_handed();
+        nl.hand_over(4, 5, [5.0, 0.0, 0.0]);
+        nl.settle_handed();
+        assert_eq!(nl.extra_history.len(), 2);
+        assert_eq!(nl.extra_history[1].3[0], 4.0);
+        // many, in a scrambled order (past the sort's small-slice path)
+        let mut nl = super::NeighborList::new(0.01);
+        let mut first = std::collections::BTreeMap::new();
+        for k in 0..300u64 {
+            let (o, q) = ((k * 37) % 11, (k * 13) % 7 + 20);
+            nl.hand_over(o, q, [k as f64, 0.0, 0.0]);
+            first.entry((o, q)).or_insert(k as f64);
+        }
+        nl.settle_handed();
+        let got: Vec<((u64, u64), f64)> = nl
+            .extra_history
+            .iter()
+            .map(|e| ((e.0, e.1), e.3[0]))
+            .collect();
+        assert_eq!(got, first.into_iter().collect::<Vec<_>>());
+    }
+
     /// A mover's clearance is the smallest surface gap to its slots less the margin, and
     /// `None` once one touches or a distance is NaN (the pair kernel's test).
     #[test]

@@ -306,14 +306,7 @@ impl Particles {
         apply(&mut self.prev_row, order, &mut scratch.u32s);
         let w = self.n_walls;
         if w > 0 {
-            scratch.vecs.clear();
-            for &o in order {
-                let o = o as usize;
-                scratch
-                    .vecs
-                    .extend_from_slice(&self.wall_history[o * w..(o + 1) * w]);
-            }
-            std::mem::swap(&mut self.wall_history, &mut scratch.vecs);
+            permute_records(&mut self.wall_history, w, order, &mut scratch.bools);
         }
         for (slot, &id) in self.id.iter().enumerate() {
             self.index_of[id as usize] = slot as u32;
@@ -515,6 +508,16 @@ impl Particles {
         }
     }
 
+    /// Makes room in the arrays only locals have (positions at the build, previous rows,
+    /// wall histories) for `extra` more locals, with an eighth more when they must grow
+    /// (room for the particles that migrate in at a build).
+    pub fn reserve_locals(&mut self, extra: usize) {
+        let n = self.n_local + extra;
+        crate::shared::reserve_roomy(&mut self.x_at_build, n);
+        crate::shared::reserve_roomy(&mut self.prev_row, n);
+        crate::shared::reserve_roomy(&mut self.wall_history, n * self.n_walls);
+    }
+
     /// Reserves room for `extra` more locals.
     pub fn reserve(&mut self, extra: usize) {
         self.id.reserve(extra);
@@ -546,6 +549,36 @@ impl Particles {
     }
 }
 
+/// Permutes the records of `w` entries of `v` in place, record `k` taking record
+/// `order[k]`, by following the permutation's cycles (`seen`: scratch): the wall
+/// histories, `w` entries a particle, need no buffer of their size, which would otherwise
+/// grow with the locals of a process at a build.
+fn permute_records<T>(v: &mut [T], w: usize, order: &[u32], seen: &mut Vec<bool>) {
+    let n = order.len();
+    debug_assert_eq!(v.len(), n * w);
+    seen.clear();
+    seen.resize(n, false);
+    for s in 0..n {
+        if seen[s] {
+            continue;
+        }
+        // along the cycle from s: record j takes the one at order[j], which the swap brings
+        // from k, while the record of s moves on to k
+        let mut j = s;
+        loop {
+            seen[j] = true;
+            let k = order[j] as usize;
+            if k == s {
+                break;
+            }
+            let (a, b) = (j.min(k), j.max(k));
+            let (lo, hi) = v.split_at_mut(b * w);
+            lo[a * w..(a + 1) * w].swap_with_slice(&mut hi[..w]);
+            j = k;
+        }
+    }
+}
+
 /// Reusable buffers for [`Particles::permute`].
 #[derive(Default, Debug)]
 pub struct PermuteScratch {
@@ -559,6 +592,47 @@ pub struct PermuteScratch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The records permuted in place are those a gather by the order gives, for records of
+    /// one to three entries and orders with long cycles, fixed points and swaps.
+    #[test]
+    fn records_permuted_in_place_are_the_gathered_ones() {
+        let mut seen = Vec::new();
+        for n in [0usize, 1, 2, 7, 100] {
+            // a scrambled order (a multiplier prime to n), and its cycles broken by swaps
+            let mut orders = vec![(0..n as u32).collect::<Vec<_>>()];
+            let m = (1..)
+                .map(|k| 6 * k + 1)
+                .find(|&k| n < 2 || gcd(k, n) == 1)
+                .unwrap();
+            orders.push((0..n).map(|k| ((k * m + 3) % n.max(1)) as u32).collect());
+            let mut swaps: Vec<u32> = (0..n as u32).collect();
+            for k in (0..n.saturating_sub(1)).step_by(3) {
+                swaps.swap(k, k + 1);
+            }
+            orders.push(swaps);
+            for order in &orders {
+                for w in 1..=3 {
+                    let v: Vec<u64> = (0..(n * w) as u64).collect();
+                    let want: Vec<u64> = order
+                        .iter()
+                        .flat_map(|&o| v[o as usize * w..(o as usize + 1) * w].to_vec())
+                        .collect();
+                    let mut got = v.clone();
+                    permute_records(&mut got, w, order, &mut seen);
+                    assert_eq!(got, want, "n {n}, w {w}, order {order:?}");
+                }
+            }
+        }
+    }
+
+    fn gcd(a: usize, b: usize) -> usize {
+        if b == 0 {
+            a
+        } else {
+            gcd(b, a % b)
+        }
+    }
 
     fn p(id: u64, x: f64) -> ParticleInit {
         ParticleInit {

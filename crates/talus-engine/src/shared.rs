@@ -64,7 +64,7 @@ impl<'a, T> SharedMut<'a, T> {
 /// not reallocate at every new maximum, so the step loop does not allocate once settled.
 pub(crate) fn reserve_roomy<T>(v: &mut Vec<T>, n: usize) {
     if v.capacity() < n {
-        v.reserve(n + n / 8 - v.len());
+        v.reserve_exact(n + n / 8 - v.len());
     }
 }
 

@@ -218,6 +218,8 @@ pub struct Simulation {
     scratch: PermuteScratch,
     /// Which locals stay at a rebuild (outflow and deletions), kept between builds.
     keep: Vec<bool>,
+    /// The ids and masses of the particles gone at a rebuild (kept likewise).
+    gone: Vec<(u64, f64)>,
     chunk_stats: Vec<StepStats>,
     /// Every process's statistics of the step, gathered ([`Simulation::globalize_stats`]).
     stats_gathered: Vec<u8>,
@@ -323,6 +325,7 @@ impl Simulation {
             order: Vec::new(),
             scratch: PermuteScratch::default(),
             keep: Vec::new(),
+            gone: Vec::new(),
             chunk_stats: Vec::new(),
             chunk_moved: Vec::new(),
             stats_gathered: Vec::new(),
@@ -586,10 +589,10 @@ impl Simulation {
         sim.restored_fast = Some(fast_ids(state));
         // rows owned by particles elsewhere: needed by the ghost owners of this slab
         for (k, row) in state.pair_history.iter().enumerate() {
-            if !keep[k] && !row.is_empty() {
-                sim.neighbor
-                    .extra_history
-                    .insert(state.particles[k].id, row.clone());
+            if !keep[k] {
+                for &(q, h) in row {
+                    sim.neighbor.hand_over(state.particles[k].id, q, h);
+                }
             }
         }
         sim.decomp = Some(d);
@@ -1019,7 +1022,8 @@ impl Simulation {
         let (mut out_n, mut del_n) = (0u64, 0u64);
         // masses summed in id order, so the total depends neither on the array order nor
         // on the number of processes
-        let mut gone: Vec<(u64, f64)> = Vec::new();
+        let mut gone = std::mem::take(&mut self.gone);
+        gone.clear();
         if !dom.outflow.is_empty() || !self.pending_delete.is_empty() {
             self.pending_delete.sort_unstable();
             let pending = &self.pending_delete;
@@ -1044,18 +1048,20 @@ impl Simulation {
             self.keep = keep;
             self.pending_delete.clear();
         }
-        if let Some(d) = &self.decomp {
-            let mut w = Writer::default();
+        if let Some(d) = &mut self.decomp {
+            // (into the decomposition's kept buffers: nothing allocated once they have room)
+            let w = &mut d.gather_out;
+            w.0.clear();
             w.u64(del_n);
             for &(id, m) in &gone {
                 w.u64(id);
                 w.f64(m);
             }
-            let all = d.comm.all_gather(&w.0);
+            d.comm.all_gather_into(&d.gather_out.0, &mut d.received);
             gone.clear();
             del_n = 0;
-            for b in &all {
-                let mut r = Reader::new(b);
+            for k in 0..d.received.ranks() {
+                let mut r = Reader::new(d.received.from(k));
                 del_n += r.u64();
                 while !r.done() {
                     gone.push((r.u64(), r.f64()));
@@ -1073,6 +1079,7 @@ impl Simulation {
             self.counters.outflow_mass += out_m;
             self.counters.deleted += del_n;
         }
+        self.gone = gone;
         // every process queues the same insertions; each keeps those in its slab
         for q in self.pending_insert.drain(..) {
             self.counters.inserted += 1;
