@@ -68,6 +68,23 @@ struct ChunkRows {
     totals: (u32, u32),
 }
 
+impl ChunkRows {
+    /// A chunk's buffers with room for a whole chunk of particles and `hits` scanned
+    /// slots, made ahead of need (see [`NeighborList::build`]).
+    fn with_room(hits: usize) -> Self {
+        ChunkRows {
+            counts: Vec::with_capacity(CHUNK),
+            higher: Vec::with_capacity(CHUNK),
+            hits: vec![0; hits],
+            sort_scratch: Vec::with_capacity(RANK_SORT_MAX),
+            ..Default::default()
+        }
+    }
+}
+
+/// Rows up to this length are sorted by rank ([`sort_row`]).
+const RANK_SORT_MAX: usize = 24;
+
 /// Full-row entries guessed for a particle without a row at the last build.
 const ROW_GUESS: usize = 8;
 
@@ -77,7 +94,6 @@ const ROW_GUESS: usize = 8;
 /// everything but without branches.
 #[inline]
 fn sort_row(row: &mut [(u64, u32)], scratch: &mut Vec<(u64, u32)>) {
-    const RANK_SORT_MAX: usize = 24;
     let n = row.len();
     if n < 2 {
         return;
@@ -734,6 +750,7 @@ impl NeighborList {
         assert_eq!(p.n_slots(), p.n_local, "sort before ghosts are built");
         self.bin(p, &p.radius, cutoff);
         order.clear();
+        reserve_roomy(order, self.cell_slots.len());
         order.extend_from_slice(&self.cell_slots);
     }
 
@@ -758,7 +775,14 @@ impl NeighborList {
         let n = p.n_slots();
         let nchunks = n.div_ceil(CHUNK);
         if self.chunk_rows.len() < nchunks {
-            self.chunk_rows.resize_with(nchunks, ChunkRows::default);
+            // (an eighth more than needed, each with the room of the roomiest so far: a
+            // process whose slots grow, or a chunk first used at a later build, allocates
+            // nothing in the step loop)
+            let hits = self.chunk_rows.iter().map(|b| b.hits.len()).max();
+            let hits = hits.unwrap_or(0);
+            let want = nchunks + nchunks / 8 + 1;
+            self.chunk_rows
+                .resize_with(want, || ChunkRows::with_room(hits));
         }
         // 1. full rows, each chunk in its window of one shared buffer: room for the rows
         //    its particles had at the last build (the full rows of that build, which each
