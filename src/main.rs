@@ -103,6 +103,10 @@ enum Command {
         /// any particle moved half the skin)
         #[arg(long, value_parser = ["relative", "lammps"])]
         check: Option<String>,
+        /// How MPI slabs are balanced: `count` (default: equal particle counts) or
+        /// `time` (equal pair-kernel time since the last build)
+        #[arg(long, value_parser = ["count", "time"])]
+        balance: Option<String>,
         /// Also time writing this many analysis samples of the state (the cost of sampling)
         #[arg(long)]
         samples: Option<usize>,
@@ -323,6 +327,7 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             skin,
             sort_every,
             check,
+            balance,
             samples,
         }) => {
             if case == "cores" {
@@ -349,6 +354,9 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             }
             if check.as_deref() == Some("lammps") {
                 sim.config.neighbor_check = talus_engine::NeighborCheck::Lammps;
+            }
+            if balance.as_deref() == Some("time") {
+                sim.config.balance = talus_engine::Balance::Time;
             }
             let mut sim = talus::bench::distribute(sim, comm.clone());
             if let Some(k) = samples {

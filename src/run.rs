@@ -36,7 +36,7 @@ use std::time::Instant;
 use talus_engine::{BlowUp, CommRef, EngineState, Simulation, Timers};
 use talus_formats::io::write_atomic;
 
-const CHECKPOINT_MAGIC: &str = "talus-checkpoint-2";
+const CHECKPOINT_MAGIC: &str = "talus-checkpoint-3";
 
 /// Options of `talus run`.
 #[derive(Clone, Default)]

@@ -730,6 +730,9 @@ impl Loaded {
         if let Some(nc) = s.time.neighbor_check {
             config.neighbor_check = nc;
         }
+        if let Some(b) = s.time.balance {
+            config.balance = b;
+        }
         Resolved {
             config,
             materials: s.materials.iter().map(|m| m.name.clone()).collect(),
@@ -821,6 +824,21 @@ max_time = 0.01
         let p = problems(&t);
         assert!(
             p.starts_with("s.toml:14:18: time.neighbor_check: unknown variant `often`"),
+            "{p}"
+        );
+    }
+
+    #[test]
+    fn balance_is_read_and_checked() {
+        let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-5\nbalance = \"time\"");
+        let l = load_str(Path::new("s.toml"), &t).unwrap();
+        assert_eq!(l.resolve().config.balance, talus_engine::Balance::Time);
+        let r = load_str(Path::new("s.toml"), MINIMAL).unwrap().resolve();
+        assert_eq!(r.config.balance, talus_engine::Balance::Count);
+        let t = MINIMAL.replace("dt = 1e-5", "dt = 1e-5\nbalance = \"work\"");
+        let p = problems(&t);
+        assert!(
+            p.starts_with("s.toml:14:11: time.balance: unknown variant `work`"),
             "{p}"
         );
     }

@@ -190,6 +190,8 @@ pub struct TimeSpec {
     pub sort_every: Option<u64>,
     /// When the neighbour lists are rebuilt: `"relative"` (default) or `"lammps"`.
     pub neighbor_check: Option<talus_engine::NeighborCheck>,
+    /// How MPI slabs are balanced: `"count"` (default) or `"time"`.
+    pub balance: Option<talus_engine::Balance>,
 }
 
 /// A material.

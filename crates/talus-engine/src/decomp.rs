@@ -18,6 +18,21 @@ use crate::neighbor::NeighborList;
 use crate::particles::{ParticleInit, Particles, NONE};
 use crate::vec3::Vec3;
 
+/// How the slabs' cuts are balanced (every [`Decomposition::balance_every`] builds).
+/// Either way the cuts change no bit of a run, only which process computes what.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Balance {
+    /// Equal particle counts (the same cuts on every run of a case).
+    #[default]
+    Count,
+    /// Equal pair-kernel time, as measured since the last build (LAMMPS `fix balance ...
+    /// weight time`): faster where the work per particle varies along the cut axis (a
+    /// heap's pour, flowing layer and deposit), but the cuts then depend on the timings,
+    /// and slabs that change size make their buffers grow (allocations at builds).
+    Time,
+}
+
 /// Room the migration's kept lists start with, in leaving particles.
 const LEAVING_ROOM: usize = 256;
 
@@ -187,29 +202,46 @@ impl Decomposition {
     /// Histogram (`bins` bins over the box extent) of the coordinates of `xs`.
     pub fn histogram(&self, xs: impl Iterator<Item = f64>, bins: usize) -> Vec<u64> {
         let mut h = Vec::new();
-        self.fill_histogram(xs, bins, &mut h);
+        self.fill_histogram(xs.map(|c| (c, 1)), bins, &mut h);
         h
     }
 
-    /// [`Decomposition::histogram`] into `h`.
-    fn fill_histogram(&self, xs: impl Iterator<Item = f64>, bins: usize, h: &mut Vec<u64>) {
+    /// [`Decomposition::histogram`] of `(coordinate, weight)` into `h`.
+    fn fill_histogram(&self, xs: impl Iterator<Item = (f64, u64)>, bins: usize, h: &mut Vec<u64>) {
         let (lo, hi) = self.extent;
         h.clear();
         h.resize(bins, 0);
-        for c in xs {
+        for (c, w) in xs {
             let b = (((c - lo) / (hi - lo)) * bins as f64).floor();
-            h[(b.max(0.0) as usize).min(bins - 1)] += 1;
+            h[(b.max(0.0) as usize).min(bins - 1)] += w;
         }
     }
 
-    /// Re-balances the cuts over the locals of every process.
+    /// Re-balances the cuts over the locals of every process, at equal counts.
     pub fn balance(&mut self, p: &Particles, min_width: f64) {
+        self.balance_weighted(p, |_| 1, min_width);
+    }
+
+    /// Re-balances the cuts over the locals of every process, at equal sums of
+    /// `weight(slot)` (integers, so that every process computes the same cuts). The cuts
+    /// change no bit of a run, only which process computes what.
+    pub fn balance_weighted(
+        &mut self,
+        p: &Particles,
+        weight: impl Fn(usize) -> u64,
+        min_width: f64,
+    ) {
         let bins = 4096;
         let (mut h, mut cuts) = (
             std::mem::take(&mut self.hist),
             std::mem::take(&mut self.cuts),
         );
-        self.fill_histogram((0..p.n_local).map(|s| p.x[s][self.axis]), bins, &mut h);
+        let axis = self.axis;
+        self.fill_histogram(
+            (0..p.n_local).map(|s| (p.x[s][axis], weight(s))),
+            bins,
+            &mut h,
+        );
         self.comm.sum_u64s(&mut h);
         self.fill_cuts(&h, min_width, &mut cuts);
         (self.hist, self.cuts) = (h, cuts);

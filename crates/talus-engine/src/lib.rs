@@ -31,7 +31,7 @@ pub mod wall;
 pub use awake::KeepAwake;
 pub use comm::{Comm, CommRef, Received, Serial, ThreadComm};
 pub use contact::{ContactModel, ContactParams};
-pub use decomp::Decomposition;
+pub use decomp::{Balance, Decomposition};
 pub use domain::{Domain, OutflowRegion};
 pub use particles::{ParticleInit, Particles};
 pub use query::{Contact, GlobalView, ParticleRecord};

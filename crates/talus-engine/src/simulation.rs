@@ -86,6 +86,9 @@ pub struct SimConfig {
     /// When the neighbour lists are rebuilt ([`crate::skin_check`]).
     #[serde(default)]
     pub neighbor_check: NeighborCheck,
+    /// How the slabs of several processes are balanced (speed only).
+    #[serde(default)]
+    pub balance: crate::decomp::Balance,
 }
 
 impl SimConfig {
@@ -100,6 +103,7 @@ impl SimConfig {
             sort_every: 20,
             max_overlap_fraction: 0.5,
             neighbor_check: NeighborCheck::default(),
+            balance: crate::decomp::Balance::default(),
         }
     }
 }
@@ -221,6 +225,10 @@ pub struct Simulation {
     /// The ids and masses of the particles gone at a rebuild (kept likewise).
     gone: Vec<(u64, f64)>,
     chunk_stats: Vec<StepStats>,
+    /// Nanoseconds of pair kernels of each chunk of owner rows since the last build, and
+    /// the locals then (for [`Decomposition::balance_weighted`]).
+    chunk_ns: Vec<std::sync::atomic::AtomicU64>,
+    timed_locals: usize,
     /// Every process's statistics of the step, gathered ([`Simulation::globalize_stats`]).
     stats_gathered: Vec<u8>,
     /// Per chunk of locals at the last initial integration: the largest squared
@@ -327,6 +335,8 @@ impl Simulation {
             keep: Vec::new(),
             gone: Vec::new(),
             chunk_stats: Vec::new(),
+            chunk_ns: Vec::new(),
+            timed_locals: 0,
             chunk_moved: Vec::new(),
             stats_gathered: Vec::new(),
             movers: Vec::new(),
@@ -1099,9 +1109,18 @@ impl Simulation {
         if let Some(d) = &mut self.decomp {
             #[allow(clippy::manual_is_multiple_of)]
             if self.neighbor.builds % d.balance_every == 0 {
-                d.balance(p, Self::min_slab(widest));
+                let min_width = Self::min_slab(widest);
+                match self.config.balance {
+                    crate::decomp::Balance::Count => d.balance(p, min_width),
+                    crate::decomp::Balance::Time => {
+                        balance_by_time(d, p, &self.chunk_ns, self.timed_locals, min_width)
+                    }
+                }
             }
             d.migrate(p, &mut self.neighbor);
+        }
+        for t in &self.chunk_ns {
+            t.store(0, std::sync::atomic::Ordering::Relaxed);
         }
         #[allow(clippy::manual_is_multiple_of)] // u64::is_multiple_of is newer than rust-version
         let sort_now =
@@ -1253,6 +1272,13 @@ impl Simulation {
         self.chunk_bounds.push(n_rows);
         let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
+        if self.chunk_ns.len() < nchunks {
+            // (ahead of need, as the lists' buffers)
+            self.chunk_ns
+                .resize_with(nchunks + nchunks / 8 + 1, Default::default);
+        }
+        self.timed_locals = n;
+        let chunk_ns = &self.chunk_ns;
         self.gather_deps.refresh(
             &self.neighbor,
             &self.particles,
@@ -1404,6 +1430,10 @@ impl Simulation {
                 let began = Instant::now();
                 let (st, pairs) = kernels(c, first, last);
                 let kernel_done = Instant::now();
+                chunk_ns[c].fetch_add(
+                    (kernel_done - began).as_nanos() as u64,
+                    std::sync::atomic::Ordering::Relaxed,
+                );
                 then(&st);
                 tally.slot().add(
                     pairs,
@@ -2842,6 +2872,46 @@ impl EngineState {
             fast: Vec::new(),
         }
     }
+}
+
+/// Re-balances `d`'s cuts at equal pair-kernel time: each local weighs its chunk's kernel
+/// nanoseconds since the last build (`chunk_ns`, chunks of [`CHUNK`] of the `timed`
+/// locals then) over the chunk's size, plus an eighth of the process's mean for the work
+/// that goes with every particle; a local past the timed chunks (inserted since) weighs
+/// the mean. Until every process with locals has timed some (a build right after set-up
+/// or a restore), at equal counts. The slots have moved only by the outflow's and the
+/// deletions' compaction since the timing, so a local's weight may be a neighbour's
+/// (chunks are spatially sorted): the cuts change which process computes what, never a
+/// bit of the run.
+fn balance_by_time(
+    d: &mut Decomposition,
+    p: &Particles,
+    chunk_ns: &[std::sync::atomic::AtomicU64],
+    timed: usize,
+    min_width: f64,
+) {
+    use std::sync::atomic::Ordering::Relaxed;
+    let chunks = timed.div_ceil(CHUNK).min(chunk_ns.len());
+    let total: u64 = chunk_ns[..chunks].iter().map(|t| t.load(Relaxed)).sum();
+    if d.comm.any(p.n_local > 0 && (timed == 0 || total == 0)) {
+        d.balance(p, min_width);
+        return;
+    }
+    let mean = total / timed.max(1) as u64;
+    let floor = mean / 8 + 1;
+    d.balance_weighted(
+        p,
+        |s| {
+            let c = s / CHUNK;
+            if c < chunks {
+                let len = (timed.min((c + 1) * CHUNK) - c * CHUNK) as u64;
+                chunk_ns[c].load(Relaxed) / len + floor
+            } else {
+                mean + floor
+            }
+        },
+        min_width,
+    );
 }
 
 #[cfg(test)]

@@ -154,3 +154,30 @@ fn a_contact_across_a_slab_cut_beyond_the_interaction_range_is_seen() {
         assert_eq!(*sum, one[0].0, "2 ranks against 1");
     }
 }
+
+/// Cuts balanced by the pair kernels' time (`Balance::Time`, at every build) move
+/// elsewhere than by counts, and change no bit: the checksum is the one of a single rank.
+#[test]
+fn balancing_by_time_moves_the_cuts_and_changes_no_bit() {
+    let one = run_on(1, 1500);
+    for n in [2, 3] {
+        let run = |balance: talus_engine::Balance| {
+            on_ranks(n, move |comm| {
+                let (mut cfg, parts) = settle_config();
+                cfg.balance = balance;
+                let mut sim = Simulation::new_distributed(cfg, &parts, comm);
+                sim.decomp.as_mut().unwrap().balance_every = 1;
+                sim.run(1500);
+                let builds = sim.neighbor.builds;
+                let cuts = sim.decomp.as_ref().unwrap().cuts.clone();
+                (sim.checksum(), builds, cuts)
+            })
+        };
+        let by_count = run(talus_engine::Balance::Count);
+        for (k, (sum, builds, cuts)) in run(talus_engine::Balance::Time).iter().enumerate() {
+            assert_eq!(*sum, one[0], "{n} ranks: {sum:x} vs {:x}", one[0]);
+            assert!(*builds > 2, "{n} ranks: {builds} builds");
+            assert_ne!(*cuts, by_count[k].2, "{n} ranks: the cuts are the counts'");
+        }
+    }
+}
