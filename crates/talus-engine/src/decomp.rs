@@ -156,8 +156,8 @@ impl Decomposition {
         self.owner_of(c) == self.rank()
     }
 
-    /// Cuts at equal particle counts from a histogram of coordinates (already summed over
-    /// processes); no slab thinner than `min_width`.
+    /// Cuts at equal sums of a histogram of coordinates (particle counts, or weights;
+    /// already summed over processes); no slab thinner than `min_width`.
     pub fn cuts_from_histogram(&self, hist: &[u64], min_width: f64) -> Vec<f64> {
         let mut cuts = Vec::new();
         self.fill_cuts(hist, min_width, &mut cuts);

@@ -225,8 +225,9 @@ pub struct Simulation {
     /// The ids and masses of the particles gone at a rebuild (kept likewise).
     gone: Vec<(u64, f64)>,
     chunk_stats: Vec<StepStats>,
-    /// Nanoseconds of pair kernels of each chunk of owner rows since the last build, and
-    /// the locals then (for [`Decomposition::balance_weighted`]).
+    /// Nanoseconds of pair kernels of each chunk of owner rows since the last build (kept
+    /// only when the slabs are balanced by time), and the locals then (for
+    /// [`Decomposition::balance_weighted`]).
     chunk_ns: Vec<std::sync::atomic::AtomicU64>,
     timed_locals: usize,
     /// Every process's statistics of the step, gathered ([`Simulation::globalize_stats`]).
@@ -1272,13 +1273,15 @@ impl Simulation {
         self.chunk_bounds.push(n_rows);
         let nchunks = self.chunk_bounds.len() - 1;
         self.chunk_stats.resize(nchunks, StepStats::default());
-        if self.chunk_ns.len() < nchunks {
+        // the kernels' time per chunk, for slabs balanced by time only
+        let timing = self.decomp.is_some() && self.config.balance == crate::decomp::Balance::Time;
+        if timing && self.chunk_ns.len() < nchunks {
             // (ahead of need, as the lists' buffers)
             self.chunk_ns
                 .resize_with(nchunks + nchunks / 8 + 1, Default::default);
         }
         self.timed_locals = n;
-        let chunk_ns = &self.chunk_ns;
+        let chunk_ns = timing.then_some(&self.chunk_ns[..]);
         self.gather_deps.refresh(
             &self.neighbor,
             &self.particles,
@@ -1430,10 +1433,10 @@ impl Simulation {
                 let began = Instant::now();
                 let (st, pairs) = kernels(c, first, last);
                 let kernel_done = Instant::now();
-                chunk_ns[c].fetch_add(
-                    (kernel_done - began).as_nanos() as u64,
-                    std::sync::atomic::Ordering::Relaxed,
-                );
+                if let Some(t) = chunk_ns {
+                    let ns = (kernel_done - began).as_nanos() as u64;
+                    t[c].fetch_add(ns, std::sync::atomic::Ordering::Relaxed);
+                }
                 then(&st);
                 tally.slot().add(
                     pairs,
@@ -2904,8 +2907,7 @@ fn balance_by_time(
         |s| {
             let c = s / CHUNK;
             if c < chunks {
-                let len = (timed.min((c + 1) * CHUNK) - c * CHUNK) as u64;
-                chunk_ns[c].load(Relaxed) / len + floor
+                chunk_ns[c].load(Relaxed) / chunk(c, timed).len() as u64 + floor
             } else {
                 mean + floor
             }
