@@ -155,6 +155,9 @@ pub struct BenchResult {
     pub pair_threads: Vec<talus_engine::ThreadShare>,
     /// Summed wall time of the pair loops over the timed steps, seconds.
     pub pair_loop_s: f64,
+    /// Over the timed steps: pair loops whose force entries used the pool, chunks that
+    /// got a slot, chunks that found none ([`Simulation::entry_pool_counts`]).
+    pub entry_pool: [u64; 3],
 }
 
 impl BenchResult {
@@ -182,6 +185,7 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         .map(|(h, b)| ((h.1)() - b) as f64 / sim.particles.len() as f64);
     let timers0 = sim.timers;
     let builds0 = sim.neighbor.builds;
+    let pool0 = sim.entry_pool_counts();
     let ck = &sim.skin_check;
     let checks0 = (ck.checks, ck.kept, ck.seconds);
     let fails0 = (ck.failed_far, ck.tested, ck.searched, ck.apart);
@@ -237,6 +241,10 @@ pub fn run_bench(mut sim: Simulation, steps: u64, heap: Option<HeapCounters>) ->
         }),
         bytes_per_particle,
         bytes_per_particle_end,
+        entry_pool: {
+            let c = sim.entry_pool_counts();
+            std::array::from_fn(|k| c[k] - pool0[k])
+        },
         pair_threads: sim.tally.shares(),
         pair_loop_s: sim.tally.loop_seconds(),
     }
@@ -318,6 +326,18 @@ pub fn report(name: &str, r: &BenchResult) -> String {
         r.movers.2 as f64 / r.checks.0.max(1) as f64,
         r.movers.1 as f64 / r.builds.max(1) as f64
     );
+    let [loops, slots, none] = r.entry_pool;
+    if loops > 0 {
+        let _ = writeln!(
+            s,
+            "pair force entries: a pool in {loops} of {} steps; {:.1} chunks a step got a slot, {:.1} found none",
+            r.steps,
+            slots as f64 / loops as f64,
+            none as f64 / loops as f64
+        );
+    } else {
+        let _ = writeln!(s, "pair force entries: the lists' layout");
+    }
     if let (Some(a), Some(b)) = (r.steady_allocations, r.bytes_per_particle) {
         let _ = writeln!(s, "heap after set-up: {b:.0} bytes per particle; allocations during the last {} steps: {a}", r.steps - r.steps / 2);
     }

@@ -107,6 +107,14 @@ enum Command {
         /// `time` (equal pair-kernel time since the last build)
         #[arg(long, value_parser = ["count", "time"])]
         balance: Option<String>,
+        /// Where the pairs' force entries live: `pool` (default: a small pool reused
+        /// chunk after chunk, on systems of many chunks) or `lists` (the lists' layout,
+        /// every pair's force kept; the same bits)
+        #[arg(long, value_parser = ["pool", "lists"])]
+        entries: Option<String>,
+        /// Slots of the force entries' pool (default 64)
+        #[arg(long)]
+        pool_slots: Option<usize>,
         /// Also time writing this many analysis samples of the state (the cost of sampling)
         #[arg(long)]
         samples: Option<usize>,
@@ -328,6 +336,8 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
             sort_every,
             check,
             balance,
+            entries,
+            pool_slots,
             samples,
         }) => {
             if case == "cores" {
@@ -370,6 +380,8 @@ fn dispatch(command: Option<Command>, comm: CommRef) -> anyhow::Result<ExitCode>
                 }
                 return Ok(ExitCode::SUCCESS);
             }
+            sim.set_keep_pair_forces(entries.as_deref() == Some("lists"));
+            sim.set_entry_pool_slots(pool_slots.unwrap_or(0));
             let heap: talus::bench::HeapCounters = (
                 talus::alloc_count::allocations,
                 talus::alloc_count::live_bytes,

@@ -508,6 +508,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
     let mut placement = Placement::default();
     let mut clock = Instant::now();
     let mut timers_mark: Timers = sim.timers;
+    // the pairs' forces are kept only for the steps that write a sample (the others may
+    // let their entries live in the engine's small pool: less memory traffic, the same
+    // bits)
+    sim.set_keep_pair_forces(false);
     let show_bar = root
         && opts
             .progress
@@ -682,7 +686,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
                 &mut placement,
             );
         }
-        // 3. the step
+        // 3. the step (keeping the pairs' forces for a sample after it)
+        if st.sample && (sim.step + 1) % o.sample_every == 0 {
+            sim.keep_pair_forces_once();
+        }
         sim.step();
         if let Some(b) = sim.blow_up() {
             log.line(&format!("{b}"));

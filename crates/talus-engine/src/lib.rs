@@ -16,6 +16,7 @@ pub mod comm;
 pub mod contact;
 pub mod decomp;
 pub mod domain;
+mod entries;
 pub mod neighbor;
 mod pair_kernel;
 pub mod particles;

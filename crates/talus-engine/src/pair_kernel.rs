@@ -48,6 +48,19 @@ pub(crate) struct Rows<'a> {
     pub ghost: &'a [bool],
     pub shift_code: &'a [u8],
     pub shift_table: &'a [Vec3],
+    /// Per chunk of partner slots: what a pair adds to `partner_pos` to find its force
+    /// entry in this loop (`crate::entries`).
+    pub entry_off: &'a [std::sync::atomic::AtomicU32],
+}
+
+impl Rows<'_> {
+    /// Index in `lower` of pair `q`'s force entry in this loop, `j` its partner's slot.
+    #[inline(always)]
+    pub(crate) fn entry(&self, q: usize, j: usize) -> usize {
+        let off = self.entry_off[j >> crate::entries::CHUNK_SHIFT]
+            .load(std::sync::atomic::Ordering::Relaxed);
+        self.partner_pos[q] as usize + off as usize
+    }
 }
 
 /// The particle state the kernel reads.
@@ -320,6 +333,8 @@ unsafe fn test_pair(
     let h = q - p0;
     if !hit && live[h] {
         hist[h] = ZERO;
+        // (at the pair's place in the lists' layout, whatever place its entries have in
+        // this loop: `crate::entries`)
         *lower.get_mut(rows.partner_pos[q] as usize) = PairForce::default();
     }
     live[h] = hit;
@@ -392,7 +407,7 @@ unsafe fn contact_scalar(c: &Chunk, t: &Touching<'_>, m: usize, out: &mut Sums) 
         tc[k][1] - radi * tq[1],
         tc[k][2] - radi * tq[2],
     ];
-    *lower.get_mut(rows.partner_pos[q] as usize) = PairForce {
+    *lower.get_mut(rows.entry(q, j)) = PairForce {
         force: f,
         torque: tq,
     };

@@ -202,7 +202,7 @@ simd_fn! {
                     _mm_prefetch::<_MM_HINT_T0>(p.v.as_ptr().add(j) as *const i8);
                     _mm_prefetch::<_MM_HINT_T0>(p.omega.as_ptr().add(j) as *const i8);
                     let q = *t.q.get_unchecked(l) as usize;
-                    let pp = *rows.partner_pos.get_unchecked(q) as usize;
+                    let pp = rows.entry(q, j);
                     _mm_prefetch::<_MM_HINT_T0>(out.lower.as_mut_ptr().add(pp) as *const i8);
                     // the pairs' own records, first read here (pass 1 reads others)
                     _mm_prefetch::<_MM_HINT_T0>(rows.meff.as_ptr().add(q) as *const i8);
@@ -360,6 +360,10 @@ simd_fn! {
             let jv = _mm_loadu_si128(t.j.as_ptr().add(mg) as *const __m128i);
             let hv = _mm_sub_epi32(qv, _mm_set1_epi32(p0 as i32));
             let ppv = _mm_i32gather_epi32::<4>(rows.partner_pos.as_ptr() as *const i32, qv);
+            // (the entry's offset in this loop, by the partner's chunk: `crate::entries`)
+            let chunkv = _mm_srli_epi32::<{ crate::entries::CHUNK_SHIFT as i32 }>(jv);
+            let offv = _mm_i32gather_epi32::<4>(rows.entry_off.as_ptr() as *const i32, chunkv);
+            let ppv = _mm_add_epi32(ppv, offv);
             (qv, iv, jv, hv, ppv)
         };
         let (ia, ib) = (index(0), index(1));

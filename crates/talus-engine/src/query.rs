@@ -22,7 +22,16 @@ pub struct Contact {
 impl Simulation {
     /// Every touching pair and wall contact of the last force evaluation, pairs by owner
     /// then partner id.
+    ///
+    /// # Panics
+    /// If that evaluation did not keep the pairs' forces (see
+    /// [`Simulation::set_keep_pair_forces`]).
     pub fn contacts(&self) -> Vec<Contact> {
+        assert!(
+            self.pair_forces_kept(),
+            "contacts(): the last force evaluation did not keep the pairs' forces \
+             (call keep_pair_forces_once() before the step)"
+        );
         let p = &self.particles;
         let nl = &self.neighbor;
         let mut out = Vec::new();

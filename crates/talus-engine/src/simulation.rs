@@ -262,6 +262,15 @@ pub struct Simulation {
     /// Which chunks' lower entries each chunk's pair kernels write, for the sums made as
     /// soon as they are complete.
     gather_deps: GatherDeps,
+    /// Where the pairs' force entries live in each pair loop (`crate::entries`).
+    entry_pool: crate::entries::EntryPool,
+    /// Whether every force evaluation keeps the pairs' forces for
+    /// [`Simulation::contacts`] ([`Simulation::set_keep_pair_forces`]).
+    keep_pair_forces: bool,
+    /// The next force evaluation keeps them ([`Simulation::keep_pair_forces_once`]).
+    keep_once: bool,
+    /// Whether the last force evaluation kept them.
+    pair_forces_kept: bool,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
@@ -350,6 +359,10 @@ impl Simulation {
             near_parts: Vec::new(),
             chunk_bounds: Vec::new(),
             gather_deps: GatherDeps::default(),
+            entry_pool: Default::default(),
+            keep_pair_forces: true,
+            keep_once: false,
+            pair_forces_kept: true,
             decomp: None,
             kick: Vec::new(),
             skins: Vec::new(),
@@ -756,6 +769,41 @@ impl Simulation {
         let t1 = self.timers.lap(Phase::Neighbor, t0);
         self.compute_forces(false, false, false, t1);
         self.ready = true;
+    }
+
+    /// Whether every force evaluation keeps each pair's force for
+    /// [`Simulation::contacts`] (the default). With `false`, a system with many chunks
+    /// of particles lets the pairs' force entries live in a small pool that its sums
+    /// clear and reuse (less memory traffic, the same bits; `crate::entries`), and a
+    /// caller that wants the contacts after a step asks for them before it with
+    /// [`Simulation::keep_pair_forces_once`].
+    pub fn set_keep_pair_forces(&mut self, keep: bool) {
+        self.keep_pair_forces = keep;
+    }
+
+    /// Slots of the force entries' pool (64 by default; 0: the default), a knob for
+    /// tuning and tests; the pool is used where the locals have at least twice as many
+    /// chunks of [`CHUNK`] and its slots hold at most half the lists' entries.
+    pub fn set_entry_pool_slots(&mut self, slots: usize) {
+        self.entry_pool.want_slots = slots;
+    }
+
+    /// The next force evaluation keeps each pair's force for [`Simulation::contacts`].
+    pub fn keep_pair_forces_once(&mut self) {
+        self.keep_once = true;
+    }
+
+    /// Whether the last force evaluation kept each pair's force (see
+    /// [`Simulation::set_keep_pair_forces`]).
+    pub fn pair_forces_kept(&self) -> bool {
+        self.pair_forces_kept
+    }
+
+    /// Force evaluations whose entries used the pool (see
+    /// [`Simulation::set_keep_pair_forces`]), chunks of particles that got a slot of it
+    /// in those, and chunks that found none free (and used the lists' layout).
+    pub fn entry_pool_counts(&self) -> [u64; 3] {
+        self.entry_pool.counts()
     }
 
     /// Advances one step.
@@ -1290,6 +1338,12 @@ impl Simulation {
         );
         let deps = &self.gather_deps;
         deps.arm();
+        self.entry_pool
+            .refresh(&mut self.neighbor, n, self.particles.x.len());
+        let pool_loop = !self.keep_pair_forces && !std::mem::take(&mut self.keep_once);
+        self.entry_pool.arm(pool_loop);
+        self.pair_forces_kept = !self.entry_pool.active();
+        let pool = &self.entry_pool;
         self.tally.fit(rayon::current_num_threads());
         let tally = &self.tally;
         let loop_start = Instant::now();
@@ -1311,6 +1365,7 @@ impl Simulation {
                 ghost: &nl.ghost,
                 shift_code: &nl.shift_code,
                 shift_table: &nl.shift_table,
+                entry_off: pool.offsets(),
             };
             let history = SharedMut::new(&mut nl.history);
             let live = SharedMut::new(&mut nl.pair_live);
@@ -1340,14 +1395,18 @@ impl Simulation {
                 // SAFETY: the chunk's kernels are all done (its own among them), and only
                 // this thread got these slots (from `completed_by` or `take_tail`);
                 // nothing else touches their forces until the loop below.
+                // (the entries' place in this loop: the lists' layout shifted by the
+                // chunk's offset, see `crate::entries`)
+                let b = r.start / CHUNK;
+                let o = pool.offset(b);
                 let (fb, tb, lb) = unsafe {
                     let (fs, ps) = (&nl.full_start, &nl.pair_start);
                     (
                         force.range(r.start, r.end),
                         torque.range(r.start, r.end),
                         lower.range(
-                            (fs[r.start] - ps[r.start]) as usize,
-                            (fs[r.end] - ps[r.end]) as usize,
+                            (fs[r.start] - ps[r.start]) as usize + o,
+                            (fs[r.end] - ps[r.end]) as usize + o,
                         ),
                     )
                 };
@@ -1360,6 +1419,15 @@ impl Simulation {
                     fb,
                     tb,
                 );
+                if o != 0 {
+                    // a slot of the pool: zero again for its next chunk (a pair that is
+                    // apart leaves its entry alone), and returned once the whole chunk is
+                    // read
+                    lb.fill(PairForce::default());
+                    if r == chunk(b, n) {
+                        pool.release(b);
+                    }
+                }
             };
             // a part of the sums handed out by the last chunk, if any is left
             let gather_part = || match deps.take_tail() {
@@ -1384,6 +1452,12 @@ impl Simulation {
                 // entry of `lower` (partner positions are distinct).
                 let (fc, tc) = unsafe { (force.range(first, last), torque.range(first, last)) };
                 let (hist, live) = unsafe { (history.range(ps, pe), live.range(ps, pe)) };
+                // the places of the entries this range writes, decided before any is
+                if pool.active() {
+                    for &b in &deps.writes[c] {
+                        pool.locate(b as usize);
+                    }
+                }
                 // the range's touching pairs in this thread's store (room for its pairs and
                 // four spare entries), which stays in the caches from pass 1 to pass 2
                 let st = TOUCHING.with(|store| {
@@ -1488,6 +1562,7 @@ impl Simulation {
                 tail,
             );
         }
+        self.entry_pool.close();
         if let Some((c, st)) = self.gather_deps.split.result() {
             self.chunk_stats[c] = st;
         }

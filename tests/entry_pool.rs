@@ -1,0 +1,143 @@
+//! The pairs' force entries in the engine's pool (`Simulation::set_keep_pair_forces(false)`,
+//! the run driver's and the benchmarks' setting) give the bits of the lists' layout: on
+//! 1, 2 and 3 threads, on ranks as threads (whose ghosts' pairs write to a sink), with a
+//! pool so small that chunks find no slot free (and use the lists' layout in the same
+//! loop), across neighbour builds; and a step asked to keep the forces gives the contacts
+//! of the lists' layout.
+
+use std::sync::Arc;
+use talus::bench::{distribute, heap_bench_simulation, BENCH_SKIN};
+use talus_engine::{Contact, Simulation, ThreadComm};
+
+/// Steps of each run: about three neighbour builds of the benchmark heap.
+const STEPS: u64 = 120;
+
+fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// The benchmark heap (35,506 spheres, 69 chunks of locals) with its entries in a pool
+/// of `slots` slots (`None`: the lists' layout).
+fn heap(slots: Option<usize>) -> Simulation {
+    let mut sim = heap_bench_simulation(1, BENCH_SKIN);
+    if let Some(s) = slots {
+        sim.set_keep_pair_forces(false);
+        sim.set_entry_pool_slots(s);
+    }
+    sim
+}
+
+#[test]
+fn pooled_entries_give_the_bits_of_the_lists_layout() {
+    let want = with_threads(2, || {
+        let mut sim = heap(None);
+        sim.run(STEPS);
+        assert_eq!(
+            sim.entry_pool_counts()[0],
+            0,
+            "the lists' layout used a pool"
+        );
+        sim.checksum()
+    });
+    let (mut got_slot, mut found_none) = (0, 0);
+    for slots in [2, 8, 24] {
+        for threads in [1, 2, 3] {
+            let (sum, counts) = with_threads(threads, || {
+                let mut sim = heap(Some(slots));
+                sim.run(STEPS);
+                (sim.checksum(), sim.entry_pool_counts())
+            });
+            assert_eq!(
+                sum, want,
+                "{slots} slots, {threads} threads: {sum:x} against {want:x}"
+            );
+            // every evaluation (set-up's among them) used the pool
+            assert_eq!(counts[0], STEPS + 1, "{slots} slots, {threads} threads");
+            got_slot += counts[1];
+            found_none += counts[2];
+        }
+    }
+    // both places were used
+    assert!(
+        got_slot > 0 && found_none > 0,
+        "slots taken {got_slot}, none free {found_none}"
+    );
+}
+
+#[test]
+fn pooled_entries_on_ranks_give_the_bits_of_one_process() {
+    let want = {
+        let mut sim = heap(None);
+        sim.run(STEPS);
+        sim.checksum()
+    };
+    for n in [2, 3] {
+        let handles: Vec<_> = ThreadComm::group(n)
+            .into_iter()
+            .map(|c| {
+                std::thread::spawn(move || {
+                    let mut sim = distribute(heap(None), Arc::new(c));
+                    sim.set_keep_pair_forces(false);
+                    sim.set_entry_pool_slots(4);
+                    sim.run(STEPS);
+                    (sim.checksum(), sim.entry_pool_counts())
+                })
+            })
+            .collect();
+        for h in handles {
+            let (sum, counts) = h.join().unwrap();
+            assert_eq!(sum, want, "{n} ranks: {sum:x} against {want:x}");
+            assert!(counts[0] > 0 && counts[1] > 0, "{n} ranks: {counts:?}");
+        }
+    }
+}
+
+/// A contact with its force and branch as bits: ids, wall, force, branch.
+type ContactBits = (u64, Option<u64>, usize, [u64; 3], [u64; 3]);
+
+/// The contacts of a step, with the forces as bits.
+fn contact_bits(sim: &Simulation) -> Vec<ContactBits> {
+    sim.contacts()
+        .iter()
+        .map(|c: &Contact| {
+            (
+                c.a,
+                c.b,
+                c.wall,
+                c.force.map(f64::to_bits),
+                c.branch.map(f64::to_bits),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_step_that_keeps_the_forces_gives_the_contacts_of_the_lists_layout() {
+    with_threads(2, || {
+        let mut lists = heap(None);
+        let mut pooled = heap(Some(8));
+        for step in 1..=70u64 {
+            let sample = step % 35 == 0;
+            if sample {
+                pooled.keep_pair_forces_once();
+            }
+            lists.step();
+            pooled.step();
+            assert_eq!(pooled.pair_forces_kept(), sample, "step {step}");
+            if sample {
+                let want = contact_bits(&lists);
+                assert!(want.len() > 80_000, "{} contacts", want.len());
+                assert_eq!(contact_bits(&pooled), want, "step {step}");
+            }
+        }
+        assert_eq!(pooled.checksum(), lists.checksum());
+        // a step that did not keep them has no contacts to give
+        pooled.step();
+        let asked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pooled.contacts()));
+        assert!(asked.is_err(), "contacts() of a pooled step");
+    });
+}
