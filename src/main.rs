@@ -112,7 +112,8 @@ enum Command {
         /// every pair's force kept; the same bits)
         #[arg(long, value_parser = ["pool", "lists"])]
         entries: Option<String>,
-        /// Slots of the force entries' pool (default 64)
+        /// Slots of the force entries' pool (default: a quarter of the chunks of 512
+        /// particles, 8 to 64)
         #[arg(long)]
         pool_slots: Option<usize>,
         /// Also time writing this many analysis samples of the state (the cost of sampling)

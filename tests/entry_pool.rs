@@ -21,7 +21,7 @@ fn with_threads<T: Send>(n: usize, f: impl FnOnce() -> T + Send) -> T {
 }
 
 /// The benchmark heap (35,506 spheres, 69 chunks of locals) with its entries in a pool
-/// of `slots` slots (`None`: the lists' layout).
+/// of `slots` slots (0: the default; `None`: the lists' layout).
 fn heap(slots: Option<usize>) -> Simulation {
     let mut sim = heap_bench_simulation(1, BENCH_SKIN);
     if let Some(s) = slots {
@@ -44,7 +44,7 @@ fn pooled_entries_give_the_bits_of_the_lists_layout() {
         sim.checksum()
     });
     let (mut got_slot, mut found_none) = (0, 0);
-    for slots in [2, 8, 24] {
+    for slots in [0, 2, 8, 24] {
         for threads in [1, 2, 3] {
             let (sum, counts) = with_threads(threads, || {
                 let mut sim = heap(Some(slots));

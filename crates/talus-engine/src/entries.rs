@@ -29,10 +29,13 @@ use std::sync::Mutex;
 
 use crate::neighbor::{NeighborList, PairForce, CHUNK};
 
-/// Slots of the pool by default (a chunk is written by the chunks within a layer of cells or so on
+/// Most slots of the pool by default (a chunk is written by the chunks within a layer of cells or so on
 /// either side, about 20 of them in the beds of `talus bench bed`, and the chunks at the
 /// periodic faces by the chunks at the opposite faces for the whole loop).
 const SLOTS: usize = 64;
+
+/// Fewest slots of a pool by default.
+const MIN_SLOTS: usize = 8;
 
 /// `log2(CHUNK)`: the chunk of a slot is `slot >> CHUNK_SHIFT`.
 pub(crate) const CHUNK_SHIFT: u32 = CHUNK.trailing_zeros();
@@ -66,6 +69,11 @@ pub(crate) struct EntryPool {
     pooled: usize,
     /// Start of each pooled chunk's entries in the lists' layout.
     first_entry: Vec<u32>,
+    /// Per pooled chunk: whether every chunk writing it is a chunk of locals near it
+    /// (within half the pool's slots), so that it holds a slot briefly; the others (at
+    /// periodic faces written from the opposite face, or written by other processes'
+    /// ghosts at the loop's end) keep the lists' layout.
+    near: Vec<bool>,
     /// Per chunk of slots (locals and ghosts): what a pair adds to its partner's
     /// `partner_pos` to find its entry in this loop (0: the lists' layout).
     off: Vec<AtomicU32>,
@@ -86,9 +94,20 @@ pub(crate) struct EntryPool {
 impl EntryPool {
     /// Makes the layout again after a build: the pool's slots appended to `lower_force`
     /// (zero) where the locals have enough chunks. `n_slots`: locals and ghosts.
-    pub(crate) fn refresh(&mut self, nl: &mut NeighborList, n_local: usize, n_slots: usize) {
+    /// `writes`: per chunk of owner rows (the locals' chunks first, `local_chunks` of
+    /// them), the chunks of locals it writes entries for.
+    pub(crate) fn refresh(
+        &mut self,
+        nl: &mut NeighborList,
+        n_local: usize,
+        n_slots: usize,
+        writes: &[Vec<u32>],
+        local_chunks: usize,
+    ) {
+        // (by default a quarter of the chunks, 8 to 64: the benchmark heap's 69 chunks
+        // take 17, the 1e5 and 1e6 beds 64)
         let slots = if self.want_slots == 0 {
-            SLOTS
+            (n_local / CHUNK / 4).clamp(MIN_SLOTS, SLOTS)
         } else {
             self.want_slots
         };
@@ -119,6 +138,17 @@ impl EntryPool {
                 self.base + slots * self.stride,
                 PairForce::default(),
             );
+        }
+        self.near.clear();
+        crate::shared::resize_roomy(&mut self.near, self.pooled, true);
+        let span = slots / 2;
+        for (c, w) in writes.iter().enumerate() {
+            for &b in w {
+                let b = b as usize;
+                if b < self.pooled && (c >= local_chunks || c.abs_diff(b) > span) {
+                    self.near[b] = false;
+                }
+            }
         }
         let chunks = n_slots / CHUNK + 1;
         if self.off.len() < chunks {
@@ -152,8 +182,8 @@ impl EntryPool {
         if !self.active {
             return;
         }
-        for l in &self.loc[..self.pooled] {
-            l.store(UNDECIDED, Ordering::Relaxed);
+        for (l, &near) in self.loc[..self.pooled].iter().zip(&self.near) {
+            l.store(if near { UNDECIDED } else { LISTS }, Ordering::Relaxed);
         }
         let free = self.free.get_mut().unwrap_or_else(|e| e.into_inner());
         free.clear();

@@ -781,9 +781,10 @@ impl Simulation {
         self.keep_pair_forces = keep;
     }
 
-    /// Slots of the force entries' pool (64 by default; 0: the default), a knob for
-    /// tuning and tests; the pool is used where the locals have at least twice as many
-    /// chunks of [`CHUNK`] and its slots hold at most half the lists' entries.
+    /// Slots of the force entries' pool (0, the default: a quarter of the locals' chunks
+    /// of [`CHUNK`], 8 to 64), a knob for tuning and tests; the pool is used where the
+    /// locals have at least twice as many chunks as it has slots and its slots hold at
+    /// most half the lists' entries.
     pub fn set_entry_pool_slots(&mut self, slots: usize) {
         self.entry_pool.want_slots = slots;
     }
@@ -1338,8 +1339,13 @@ impl Simulation {
         );
         let deps = &self.gather_deps;
         deps.arm();
-        self.entry_pool
-            .refresh(&mut self.neighbor, n, self.particles.x.len());
+        self.entry_pool.refresh(
+            &mut self.neighbor,
+            n,
+            self.particles.x.len(),
+            &self.gather_deps.writes[..nchunks],
+            n_local_chunks,
+        );
         let pool_loop = !self.keep_pair_forces && !std::mem::take(&mut self.keep_once);
         self.entry_pool.arm(pool_loop);
         self.pair_forces_kept = !self.entry_pool.active();
