@@ -512,6 +512,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
     // let their entries live in the engine's small pool: less memory traffic, the same
     // bits)
     sim.set_keep_pair_forces(false);
+    // (the pool's slots, a knob for tuning and tests: `TALUS_POOL_SLOTS=N`)
+    if let Some(n) = std::env::var("TALUS_POOL_SLOTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        sim.set_entry_pool_slots(n);
+    }
     let show_bar = root
         && opts
             .progress
@@ -867,6 +874,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         view.particles.len()
     ));
     log.line(&phase_summary(&sim.timers));
+    log.line(&format!(
+        "pair force entries: the engine's pool in {} force evaluations of this piece, the lists' layout in the others",
+        sim.entry_pool_counts()[0]
+    ));
     Ok(RunOutcome::Finished {
         checksum: sim.checksum(),
         step: sim.step,
