@@ -88,11 +88,15 @@ fn pooled_entries_on_ranks_give_the_bits_of_one_process() {
                 })
             })
             .collect();
+        let mut slots_taken = 0;
         for h in handles {
             let (sum, counts) = h.join().unwrap();
             assert_eq!(sum, want, "{n} ranks: {sum:x} against {want:x}");
-            assert!(counts[0] > 0 && counts[1] > 0, "{n} ranks: {counts:?}");
+            eprintln!("{n} ranks: {counts:?}");
+            assert_eq!(counts[0], STEPS + 1, "{n} ranks: {counts:?}");
+            slots_taken += counts[1];
         }
+        assert!(slots_taken > 0, "{n} ranks: no chunk took a slot");
     }
 }
 
