@@ -11,10 +11,13 @@
 //! An [`EntryPool`] gives each chunk of locals, for one pair loop, a slot of a small pool
 //! at the end of `lower_force` instead (the first writer of the chunk takes one); the sum
 //! reads the slot, writes zeros back (so that a pair that is apart can leave its entry
-//! alone, as in the lists' layout) and returns it. A chunk is written only by the chunks
-//! near it in space, which the loop takes one after the other, so a few dozen slots are
-//! in use at a time, and they stay in the caches. When no slot is free the chunk uses its
-//! place in the lists' layout, so any order of taking chunks is correct. Either place
+//! alone, as in the lists' layout) and returns it. Most chunks are written only by the
+//! chunks near them in space, which the loop takes one after the other, so a few dozen
+//! slots are in use at a time, and they stay in the caches; a chunk written from far
+//! (across a periodic face along the slowest axis, or by other processes' ghosts, whose
+//! rows come last) would hold its slot through the loop and keeps the lists' layout.
+//! When no slot is free a chunk uses its place in the lists' layout too, so any order of
+//! taking chunks is correct. Either place
 //! holds zero for every pair that is apart: a slot is zero when taken, and the lists'
 //! place of a pair is written with zero whenever the pair stops touching (whatever place
 //! its chunk has then) and after a build. The sums are those of the lists' layout entry
@@ -29,9 +32,8 @@ use std::sync::Mutex;
 
 use crate::neighbor::{NeighborList, PairForce, CHUNK};
 
-/// Most slots of the pool by default (a chunk is written by the chunks within a layer of cells or so on
-/// either side, about 20 of them in the beds of `talus bench bed`, and the chunks at the
-/// periodic faces by the chunks at the opposite faces for the whole loop).
+/// Most slots of a pool by default (a chunk is written by the chunks within a layer of
+/// cells or so on either side, about 15 of them in the 1e6 bed of `talus bench bed`).
 const SLOTS: usize = 64;
 
 /// Fewest slots of a pool by default.
@@ -49,7 +51,8 @@ const LISTS: u32 = u32::MAX - 1;
 /// The pool, its slots' places, and which chunk has which slot in the current loop.
 #[derive(Debug, Default)]
 pub(crate) struct EntryPool {
-    /// Slots asked for (0: [`SLOTS`]).
+    /// Slots asked for (0: a quarter of the chunks of locals, [`MIN_SLOTS`] to
+    /// [`SLOTS`]).
     pub(crate) want_slots: usize,
     /// Slots of the current layout.
     slots: usize,

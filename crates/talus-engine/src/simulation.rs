@@ -1398,13 +1398,14 @@ impl Simulation {
             // slots `r` of a chunk of locals whose entries are all written: adds the
             // entries to their sums
             let gather = |r: std::ops::Range<usize>| {
-                // SAFETY: the chunk's kernels are all done (its own among them), and only
-                // this thread got these slots (from `completed_by` or `take_tail`);
-                // nothing else touches their forces until the loop below.
                 // (the entries' place in this loop: the lists' layout shifted by the
                 // chunk's offset, see `crate::entries`)
                 let b = r.start / CHUNK;
                 let o = pool.offset(b);
+                // SAFETY: the chunk's kernels are all done (its own among them), and only
+                // this thread got these slots (from `completed_by` or `take_tail`);
+                // nothing else touches their forces until the loop below, nor their
+                // entries (a slot of the pool is another chunk's only once returned).
                 let (fb, tb, lb) = unsafe {
                     let (fs, ps) = (&nl.full_start, &nl.pair_start);
                     (
