@@ -1,6 +1,7 @@
 //! The pairs' force entries in the engine's pool (`Simulation::set_keep_pair_forces(false)`,
 //! the run driver's and the benchmarks' setting) give the bits of the lists' layout: on
-//! 1, 2 and 3 threads, on ranks as threads (whose ghosts' pairs write to a sink), with a
+//! 1, 2 and 3 threads, on ranks as threads (whose ghosts' pairs write to a sink, and
+//! whose cells are numbered with the cut axis slowest), with a
 //! pool so small that chunks find no slot free (and use the lists' layout in the same
 //! loop), across neighbour builds; and a step asked to keep the forces gives the contacts
 //! of the lists' layout.
@@ -88,15 +89,15 @@ fn pooled_entries_on_ranks_give_the_bits_of_one_process() {
                 })
             })
             .collect();
-        let mut slots_taken = 0;
         for h in handles {
             let (sum, counts) = h.join().unwrap();
             assert_eq!(sum, want, "{n} ranks: {sum:x} against {want:x}");
-            eprintln!("{n} ranks: {counts:?}");
+            // every evaluation used the pool, and on every rank chunks took slots (their
+            // cells numbered with the cut axis slowest, most chunks are written by the
+            // rank's own chunks only) and others found none free
             assert_eq!(counts[0], STEPS + 1, "{n} ranks: {counts:?}");
-            slots_taken += counts[1];
+            assert!(counts[1] > 0 && counts[2] > 0, "{n} ranks: {counts:?}");
         }
-        assert!(slots_taken > 0, "{n} ranks: no chunk took a slot");
     }
 }
 

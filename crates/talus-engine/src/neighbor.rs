@@ -162,6 +162,8 @@ pub struct NeighborList {
     grid_dims: [usize; 3],
     /// The axes of the grid's cell numbers, fastest first.
     grid_axes: [usize; 3],
+    /// The axis to number slowest whatever its cells (the decomposition's cut axis).
+    pub(crate) slowest_axis: Option<usize>,
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
     cell_slots: Vec<u32>,
@@ -649,7 +651,13 @@ impl NeighborList {
         };
         // cells numbered in `axes_fewest_first` order (the scan below only needs each run
         // of three cells along the fastest axis to be contiguous)
-        let axes = crate::shared::axes_fewest_first(dims);
+        let mut axes = crate::shared::axes_fewest_first(dims);
+        if let Some(a) = self.slowest_axis {
+            // (a process's slab: its cut faces, whose particles other processes' ghosts
+            // write to, at its first and last cells)
+            let k = axes.iter().position(|&x| x == a).expect("an axis");
+            axes[k..].rotate_left(1);
+        }
         let dims_in_order = axes.map(|a| dims[a]);
         self.cell_size = cell;
         self.grid_origin = lo;

@@ -400,8 +400,17 @@ impl Simulation {
             .collect();
         let mut sim = Self::new(config, &mine);
         sim.r_max = r_max;
+        sim.number_cells_for(&d);
         sim.decomp = Some(d);
         sim
+    }
+
+    /// With several processes, the cells are numbered with the cut axis slowest, so that
+    /// the particles that other processes' ghosts reach are in a few chunks at either end
+    /// (which the force entries' pool leaves out, `crate::entries`) instead of in every
+    /// chunk; the order changes no result.
+    fn number_cells_for(&mut self, d: &Decomposition) {
+        self.neighbor.slowest_axis = (d.comm.size() > 1).then_some(d.axis);
     }
 
     /// The decomposition of a new or restored simulation: slabs along the longest
@@ -619,6 +628,7 @@ impl Simulation {
                 }
             }
         }
+        sim.number_cells_for(&d);
         sim.decomp = Some(d);
         sim
     }
