@@ -62,6 +62,15 @@ fn pooled_entries_give_the_bits_of_the_lists_layout() {
             found_none += counts[2];
         }
     }
+    // the slots changed between two steps of one build's lists
+    let sum = with_threads(2, || {
+        let mut sim = heap(Some(8));
+        sim.run(STEPS / 2);
+        sim.set_entry_pool_slots(2);
+        sim.run(STEPS - STEPS / 2);
+        sim.checksum()
+    });
+    assert_eq!(sum, want, "slots changed: {sum:x} against {want:x}");
     // both places were used
     assert!(
         got_slot > 0 && found_none > 0,

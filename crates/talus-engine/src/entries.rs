@@ -118,9 +118,13 @@ impl EntryPool {
         if self.made_for == Some(key) {
             return;
         }
+        // (the lists' entries end where the build left `lower_force`, unless this is the
+        // same build's layout made again for other slots, after its pool)
+        if self.made_for.map(|k| k.0) != Some(nl.generation) {
+            self.base = nl.lower_force.len();
+        }
         self.made_for = Some(key);
         self.slots = slots;
-        self.base = nl.lower_force.len();
         self.pooled = n_local / CHUNK;
         let lower_at = |i: usize| nl.full_start[i] - nl.pair_start[i];
         self.first_entry.clear();
