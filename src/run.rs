@@ -694,7 +694,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
             );
         }
         // 3. the step (keeping the pairs' forces for a sample after it)
-        if st.sample && (sim.step + 1) % o.sample_every == 0 {
+        #[allow(clippy::manual_is_multiple_of)] // u64::is_multiple_of is newer than rust-version
+        let samples_at = |step: u64| st.sample && step % o.sample_every == 0;
+        if samples_at(sim.step + 1) {
             sim.keep_pair_forces_once();
         }
         sim.step();
@@ -743,7 +745,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupted: Arc<AtomicBool>) -> 
         let thermo_due = step % o.thermo_every == 0;
         let dump_due = o.dump_every > 0 && step % o.dump_every == 0;
         let vtu_due = o.vtu_every > 0 && step % o.vtu_every == 0;
-        let sample_due = st.sample && step % o.sample_every == 0;
+        let sample_due = samples_at(step);
         if thermo_due || dump_due || vtu_due || sample_due {
             let view = sim.global_view(sample_due);
             if thermo_due {

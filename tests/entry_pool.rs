@@ -157,69 +157,16 @@ fn a_step_that_keeps_the_forces_gives_the_contacts_of_the_lists_layout() {
 }
 
 /// `talus run` keeps the pairs' forces for the steps that write a sample, and lets the
-/// others use the pool: the benchmark heap as a scenario (35,506 spheres from its data
-/// file, 69 chunks: a pool by default) sampled every 100 steps ends with the checksum of
-/// the same run without a pool (`TALUS_POOL_SLOTS=1000`: more slots than half the
-/// chunks, so none), and its samples hold the contacts of their steps.
+/// others use the pool: the benchmark heap as a scenario (`tests/data/scenarios/
+/// bench-heap.toml`: 35,506 spheres from its data file, 69 chunks, a pool by default;
+/// 2000 steps sampled every 1000) ends with the checksum of `talus bench heap` and of the
+/// same run without a pool (`TALUS_POOL_SLOTS=1000`: more slots than half the chunks, so
+/// none), and its samples are those of the run without a pool, byte for byte.
 #[test]
 fn the_run_driver_samples_contacts_with_the_pool_in_use() {
     let dir = tempfile::tempdir().unwrap();
-    let data = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/lammps/bench/heap_snapshot.data.gz");
-    let scenario = dir.path().join("bench-heap.toml");
-    std::fs::write(
-        &scenario,
-        format!(
-            r#"name = "bench-heap"
-units = "cgs"
-
-[domain]
-lo = [0.0, 0.0, 0.0]
-hi = [13.0, 1.0, 7.5]
-periodic = ["y"]
-walls = [
-  {{ axis = "z", position = 0.0, side = "above" }},
-  {{ axis = "x", position = 0.0, side = "above" }},
-]
-
-[time]
-dt = 1e-5
-skin = 0.01
-
-[[materials]]
-name = "base"
-density = 2.5
-
-[[materials]]
-name = "glass"
-density = 2.5
-
-[laws.default]
-model = "hertz_history"
-kn = 2.57e6
-gamma_n = 5000.0
-mu = 0.5
-
-[particles]
-data_file = "{}"
-frozen_types = [1]
-
-[[stages]]
-name = "sample"
-max_steps = 300
-sample = true
-
-[output]
-thermo_every = 100
-checkpoint_every = 1000
-dump_every = 0
-vtu_every = 0
-sample_every = 100
-"#,
-            data.display()
-        ),
-    )
-    .unwrap();
+    let scenario = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/scenarios/bench-heap.toml");
     let run = |name: &str, slots: Option<&str>| {
         let out = dir.path().join(name);
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_talus"));
@@ -256,14 +203,15 @@ sample_every = 100
             .expect("the pool's line in the log")
     };
     let (want, log, lists) = run("lists", Some("1000"));
+    assert_eq!(want, "af39095da9c51c7f");
     assert_eq!(pool_line(&log), 0, "{log}");
     let (got, log, pool) = run("pool", None);
     assert_eq!(got, want);
-    // every evaluation but the three of the samples' steps
-    assert_eq!(pool_line(&log), 301 - 3, "{log}");
+    // every evaluation (set-up's among them) but the two of the samples' steps
+    assert_eq!(pool_line(&log), 2001 - 2, "{log}");
     let a = talus_formats::samples::list_samples(&lists).unwrap();
     let b = talus_formats::samples::list_samples(&pool).unwrap();
-    assert_eq!(a.len(), 3);
+    assert_eq!((a.len(), b.len()), (2, 2));
     for (fa, fb) in a.iter().zip(&b) {
         let (sa, sb) = (std::fs::read(fa).unwrap(), std::fs::read(fb).unwrap());
         assert!(

@@ -84,10 +84,9 @@ pub(crate) struct EntryPool {
     loc: Vec<AtomicU32>,
     /// Free slots, the last returned on top (still in the caches).
     free: Mutex<Vec<u32>>,
-    /// Whether the current loop uses the pool.
+    /// Whether the current (or last) loop uses the pool; only then may an `off` entry
+    /// be nonzero.
     active: bool,
-    /// Whether some `off` entry may be nonzero.
-    off_set: bool,
     /// Loops that used the pool, chunks that got a slot, chunks that found none, so far.
     counts: [u64; 3],
     /// This loop's chunks that got a slot and that found none.
@@ -165,7 +164,6 @@ impl EntryPool {
         for o in &self.off {
             o.store(0, Ordering::Relaxed);
         }
-        self.off_set = false;
         if self.loc.len() < self.pooled {
             crate::shared::reserve_roomy(&mut self.loc, self.pooled);
             self.loc
@@ -179,13 +177,13 @@ impl EntryPool {
 
     /// Before a pair loop: whether it uses the pool (`pool`, where the layout has one).
     pub(crate) fn arm(&mut self, pool: bool) {
-        self.active = pool && self.usable;
-        if self.off_set {
+        if self.active {
+            // (the last loop's slots)
             for o in &self.off[..self.pooled] {
                 o.store(0, Ordering::Relaxed);
             }
-            self.off_set = false;
         }
+        self.active = pool && self.usable;
         if !self.active {
             return;
         }
@@ -195,7 +193,6 @@ impl EntryPool {
         let free = self.free.get_mut().unwrap_or_else(|e| e.into_inner());
         free.clear();
         free.extend((0..self.slots as u32).rev());
-        self.off_set = true;
         self.counts[0] += 1;
     }
 

@@ -269,8 +269,6 @@ pub struct Simulation {
     keep_pair_forces: bool,
     /// The next force evaluation keeps them ([`Simulation::keep_pair_forces_once`]).
     keep_once: bool,
-    /// Whether the last force evaluation kept them.
-    pair_forces_kept: bool,
     /// The domain decomposition when the simulation runs on several processes.
     pub decomp: Option<Decomposition>,
     kick: Vec<Kick>,
@@ -362,7 +360,6 @@ impl Simulation {
             entry_pool: Default::default(),
             keep_pair_forces: true,
             keep_once: false,
-            pair_forces_kept: true,
             decomp: None,
             kick: Vec::new(),
             skins: Vec::new(),
@@ -807,7 +804,7 @@ impl Simulation {
     /// Whether the last force evaluation kept each pair's force (see
     /// [`Simulation::set_keep_pair_forces`]).
     pub fn pair_forces_kept(&self) -> bool {
-        self.pair_forces_kept
+        !self.entry_pool.active()
     }
 
     /// Force evaluations whose entries used the pool (see
@@ -1358,7 +1355,6 @@ impl Simulation {
         );
         let pool_loop = !self.keep_pair_forces && !std::mem::take(&mut self.keep_once);
         self.entry_pool.arm(pool_loop);
-        self.pair_forces_kept = !self.entry_pool.active();
         let pool = &self.entry_pool;
         self.tally.fit(rayon::current_num_threads());
         let tally = &self.tally;
